@@ -1,0 +1,13 @@
+"""Point numba's on-disk cache at a writable folder before numba is imported.
+
+``NUMBA_CACHE_DIR`` set by the user wins; otherwise the cache goes to
+``$XDG_CACHE_HOME/rotorscope/numba`` (``~/.cache/rotorscope/numba``), so an installed package
+in a read-only site-packages still caches its compiled kernels.
+"""
+
+import os
+from pathlib import Path
+
+if "NUMBA_CACHE_DIR" not in os.environ:
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    os.environ["NUMBA_CACHE_DIR"] = str(base / "rotorscope" / "numba")

@@ -1,0 +1,63 @@
+"""Describe a recording: channels, rates, durations, gaps and the rig."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+NAME = "info"
+GROUP = None
+HELP = "channels, rates, durations, gaps and the rig of a recording"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("recording", type=Path)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+
+
+def run(args) -> int:
+    from ..errors import UserError
+    from ..mcap_source import describe
+    from ..rig import RigError, parse_rig
+
+    if not args.recording.exists():
+        raise UserError(f"{args.recording}: no such file")
+    d = describe(args.recording)
+    if args.json:
+        print(json.dumps(d, indent=2, default=str))
+        return 0
+    print(f"{d['path']}: {d['duration_s']:.3f} s, {len(d['channels'])} channels"
+          + ("" if d["indexed"] else " (no summary: the file was not finished; read linearly)"))
+    print(f"  {'topic':<34} {'schema':<26} {'rate':>11} {'unit':<8} {'type':<5} "
+          f"{'samples':>10} {'msgs':>6} {'start s':>8} {'dur s':>8} gaps")
+    for c in d["channels"]:
+        rate = f"{c['rate_hz']:.0f} Hz" if c.get("rate_hz") else ""
+        gaps = c.get("gaps", [])
+        gap_txt = str(len(gaps)) if not gaps else f"{len(gaps)} ({sum(g[1] for g in gaps)} samples)"
+        print(f"  {c['topic']:<34} {c['schema']:<26} {rate:>11} {c.get('unit', ''):<8} "
+              f"{_dtype(c.get('dtype', '')):<5} {c['samples']:>10} {c['messages']:>6} "
+              f"{c.get('start_s', 0.0):>8.3f} {c.get('duration_s', 0.0):>8.3f} {gap_txt}")
+    for name, size in d["attachments"].items():
+        print(f"  attachment {name}: {size} bytes")
+    for name, meta in d["metadata"].items():
+        print(f"  metadata {name}: " + ", ".join(f"{k}={v}" for k, v in meta.items()))
+    if d["rig_text"] is not None:
+        try:
+            rig = parse_rig(d["rig_text"], "rig.toml")
+            if rig.torque:
+                t = rig.torque
+                print(f"  rig torque: {t.tach_gearbox} + {t.tach_turbine}, {t.teeth} teeth, "
+                      f"psi0 {t.phase_offset_rad:.4f} rad, k_J {t.k_j:.4g} 1/(kg m^2)")
+            for p in rig.probes:
+                cal = "calibrated" if p.calibration is not None else "no calibration"
+                print(f"  rig probe {p.name}: {p.topic}, {p.blades} blades, K {p.circuit_gain_codes:g}, "
+                      f"d {p.ld_over_l0:g}, {cal}" + (f", once-per-rev {p.opr_topic}" if p.opr_topic else ""))
+        except RigError as e:
+            print(f"  rig: invalid: {e}")
+    else:
+        print("  rig: none attached")
+    return 0
+
+
+def _dtype(s: str) -> str:
+    return {"<f8": "f64", "<f4": "f32", "<i4": "i32"}.get(s, s)

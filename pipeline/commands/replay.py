@@ -1,0 +1,46 @@
+"""Run every chain the rig describes over a recording; write results and intermediates."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+
+NAME = "replay"
+GROUP = None
+HELP = "run every chain the rig describes over a recording"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("recording", type=Path, help="bench recording (MCAP)")
+    p.add_argument("--rig", type=Path, help="rig file (TOML); default: the recording's rig.toml attachment")
+    p.add_argument("--out", type=Path, help="results MCAP (default: RECORDING.results.mcap in the current folder)")
+    p.add_argument("--start", type=float, metavar="S", help="start, seconds from the recording's start")
+    p.add_argument("--end", type=float, metavar="S", help="end, seconds from the recording's start")
+    p.add_argument("--chunk-ms", type=float, default=100.0, metavar="MS",
+                   help="processing chunk in milliseconds of recording (default 100); results do not depend on it")
+    p.add_argument("--topics", nargs="+", metavar="GLOB", help="write only the result topics that match")
+    p.add_argument("--raw", action="store_true", help="also write the raw input signals")
+    p.add_argument("--compression", choices=["none", "lz4", "zstd"], default="lz4")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def run(args) -> int:
+    from ..errors import UserError
+    from ..replay import replay
+
+    if args.chunk_ms <= 0:
+        raise UserError("--chunk-ms must be positive")
+    if args.start is not None and args.end is not None and args.end <= args.start:
+        raise UserError(f"--end {args.end} is not after --start {args.start}")
+    if not args.recording.exists():
+        raise UserError(f"{args.recording}: no such file")
+    out = args.out or Path(args.recording.stem + ".results.mcap")
+    stats = replay(args.recording, rig=args.rig, out=out, start_s=args.start, end_s=args.end,
+                   chunk_ms=args.chunk_ms, raw=args.raw, topics=args.topics,
+                   command=shlex.join(["rotorscope", *sys.argv[1:]]), quiet=args.quiet,
+                   compression=args.compression)
+    if not args.quiet:
+        print(f"{out}: {stats.recording_s:.2f} s of recording in {stats.wall_s:.2f} s "
+              f"({stats.realtime_factor:.1f}x real time)", file=sys.stderr)
+    return 0

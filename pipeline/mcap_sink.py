@@ -1,0 +1,128 @@
+"""MCAP sink: every signal it is given, written per the recording contract.
+
+Samples are buffered per topic and written as ``SampleChunk`` messages of at least a few thousand
+samples (at most ``max_samples``, and at most ``max_span_s`` of recording time, so that a replay
+killed at any moment leaves a file readable up to the last second or so). The rig and the command
+line travel in the file: the rig as the ``rig.toml`` attachment, the command as metadata.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from . import __version__
+from .chunk import Chunk, EventChunk, index_to_ns
+from .codec import encode_passages, encode_samples
+from .mcap_source import RIG_ATTACHMENT
+from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK
+
+COMPRESSION = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}
+
+
+@dataclass
+class _Buffer:
+    channel_id: int
+    parts: list = field(default_factory=list)
+    start: int = 0
+    count: int = 0
+    rate_hz: float = 0.0
+    unit: str = ""
+    origin_ns: int = 0
+    dtype: np.dtype | None = None
+    sequence: int = 0
+
+
+class McapSink:
+    """Write chunks and event chunks to ``path``; ``close()`` finishes the file."""
+
+    def __init__(self, path: str | Path, *, rig_text: str | None = None, command: str | None = None,
+                 source: str | None = None, topics=None, compression: str = "lz4",
+                 max_samples: int = 65536, max_span_s: float = 1.0):
+        self.path = Path(path)
+        self.topics = None if topics is None else set(topics)
+        self.max_samples, self.max_span_s = max_samples, max_span_s
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, compression=COMPRESSION[compression], chunk_size=1 << 20)
+        self._writer.start(profile="", library=f"rotorscope {__version__}")
+        self._schema = {
+            SAMPLE_CHUNK: self._writer.register_schema(SAMPLE_CHUNK, "protobuf", FILE_DESCRIPTOR_SET),
+            BLADE_PASSAGES: self._writer.register_schema(BLADE_PASSAGES, "protobuf", FILE_DESCRIPTOR_SET),
+        }
+        self._buffers: dict[str, _Buffer] = {}
+        now = time.time_ns()
+        meta = {"version": __version__}
+        if command:
+            meta["command"] = command
+        if source:
+            meta["source"] = source
+        self._writer.add_metadata("rotorscope", meta)
+        if rig_text is not None:
+            self._writer.add_attachment(now, 0, RIG_ATTACHMENT, "application/toml", rig_text.encode())
+        self._closed = False
+
+    def _channel(self, topic: str, schema: str) -> int:
+        return self._writer.register_channel(topic, "protobuf", self._schema[schema])
+
+    def write(self, item: Chunk | EventChunk) -> None:
+        if self.topics is not None and item.signal not in self.topics:
+            return
+        if isinstance(item, EventChunk):
+            self._write_events(item)
+            return
+        b = self._buffers.get(item.signal)
+        if b is None:
+            b = self._buffers[item.signal] = _Buffer(self._channel(item.signal, SAMPLE_CHUNK))
+        if not len(item):
+            return
+        dtype = item.samples.dtype
+        if b.count and (item.start != b.start + b.count or dtype != b.dtype
+                        or item.rate_hz != b.rate_hz or item.unit != b.unit):
+            self._flush(b)
+        if not b.count:
+            b.start, b.rate_hz, b.unit, b.origin_ns, b.dtype = (
+                item.start, item.rate_hz, item.unit, item.origin_ns, dtype)
+        b.parts.append(item.samples)
+        b.count += len(item)
+        if b.count >= min(self.max_samples, max(1.0, self.max_span_s * b.rate_hz)):
+            self._flush(b)
+
+    def _flush(self, b: _Buffer) -> None:
+        if not b.count:
+            return
+        x = b.parts[0] if len(b.parts) == 1 else np.concatenate(b.parts)
+        t0 = index_to_ns(b.origin_ns, b.start, b.rate_hz)
+        self._writer.add_message(b.channel_id, t0, encode_samples(t0, b.rate_hz, b.unit, x), t0, b.sequence)
+        b.sequence += 1
+        b.parts, b.count = [], 0
+
+    def _write_events(self, ev: EventChunk) -> None:
+        b = self._buffers.get(ev.signal)
+        if b is None:
+            b = self._buffers[ev.signal] = _Buffer(self._channel(ev.signal, BLADE_PASSAGES))
+        if not len(ev):
+            return
+        cols = dict(ev.fields)
+        cols["t_ns"] = ev.t_ns
+        t0 = int(cols["t_ns"][0])
+        self._writer.add_message(b.channel_id, t0, encode_passages(cols), t0, b.sequence)
+        b.sequence += 1
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for b in self._buffers.values():
+            self._flush(b)
+        self._writer.finish()
+        self._file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

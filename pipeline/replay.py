@@ -1,0 +1,97 @@
+"""Replay: run every chain a rig describes over a recording, into sinks.
+
+The same composition as ``rotorscope replay``, as a function for scripts, ``regress`` and the
+benchmarks.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable
+
+from .chains import build_stages
+from .errors import UserError
+from .graph import Pipeline, Sink
+from .mcap_sink import McapSink
+from .mcap_source import McapSource
+from .progress import Progress
+from .rig import Rig, load_rig, parse_rig
+
+
+@dataclass
+class ReplayStats:
+    recording_s: float
+    wall_s: float
+    samples_in: int
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.recording_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+def recording_rig(source: McapSource, rig_path: str | Path | None) -> Rig:
+    """``--rig FILE`` if given, else the recording's ``rig.toml`` attachment."""
+    if rig_path is not None:
+        return load_rig(rig_path)
+    if source.rig_text is None:
+        raise UserError(f"{source.path}: has no rig.toml attachment; give one with --rig FILE")
+    return parse_rig(source.rig_text, f"{source.path}:rig.toml")
+
+
+class TopicFilter:
+    """A sink wrapper passing only the topics that match one of the glob patterns."""
+
+    def __init__(self, sink: Sink, patterns: Iterable[str]):
+        self.sink, self.patterns = sink, list(patterns)
+        self._seen: dict[str, bool] = {}
+
+    def write(self, item) -> None:
+        ok = self._seen.get(item.signal)
+        if ok is None:
+            ok = self._seen[item.signal] = any(fnmatch.fnmatchcase(item.signal, p) for p in self.patterns)
+        if ok:
+            self.sink.write(item)
+
+    def close(self) -> None:
+        self.sink.close()
+
+
+def replay(recording: str | Path, *, rig: Rig | str | Path | None = None,
+           out: str | Path | None = None, sinks: Iterable[Sink] = (), start_s: float | None = None,
+           end_s: float | None = None, chunk_ms: float | None = 100.0, raw: bool = False,
+           topics: Iterable[str] | None = None, command: str | None = None, quiet: bool = True,
+           compression: str = "lz4") -> ReplayStats:
+    """Replay ``recording`` through its chains; write results to ``out`` and ``sinks``."""
+    probe = McapSource(recording)
+    if not isinstance(rig, Rig):
+        rig = recording_rig(probe, rig)
+    stages = build_stages(rig)
+    all_sinks: list[Sink] = []
+    if out is not None:
+        all_sinks.append(McapSink(out, rig_text=rig.text, command=command, source=str(recording),
+                                  compression=compression))
+    all_sinks += list(sinks)
+    if topics:
+        all_sinks = [TopicFilter(s, topics) for s in all_sinks]
+    pipe = Pipeline(stages, all_sinks)
+    source = McapSource(recording, topics=pipe.source_signals, start_s=start_s, end_s=end_s,
+                        chunk_ms=chunk_ms)
+    lo = start_s or 0.0
+    hi = probe.duration_s if end_s is None else min(end_s, probe.duration_s)
+    progress = Progress(f"replay {Path(recording).name}", max(0.0, hi - lo), quiet=quiet)
+    t0 = time.perf_counter()
+    n_in = 0
+    try:
+        for item in source:
+            n_in += len(item)
+            pipe.push(item, to_sinks=raw)
+            progress.update(source.progress())
+        pipe.finish()
+    finally:
+        for s in all_sinks:
+            s.close()
+    progress.done()
+    return ReplayStats(max(0.0, hi - lo), time.perf_counter() - t0, n_in)

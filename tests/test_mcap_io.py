@@ -1,0 +1,143 @@
+"""MCAP source and sink per the recording contract."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from pipeline import Chunk, EventChunk
+from pipeline.codec import decode_samples
+from pipeline.mcap_sink import McapSink
+from pipeline.mcap_source import McapSource, RecordingError, describe
+from pipeline.testing import write_recording
+
+RIG = """[torque]
+tach_gearbox = "/tach1/raw"
+tach_turbine = "/tach2/raw"
+teeth = 40
+phase_offset_rad = 0.5
+inertia_turbine = 1.8
+inertia_propellers = [150.0, 140.0]
+gear_ratios = [5.5, 5.5]
+"""
+
+
+@pytest.fixture
+def other_software_recording(tmp_path):
+    rng = np.random.default_rng(0)
+    t1 = rng.standard_normal(25_000).astype(np.float32)
+    t2 = rng.standard_normal(25_000).astype(np.float32)
+    code = rng.integers(-2**31, 2**31 - 1, 100_000, dtype=np.int64).astype(np.int32)
+    path = tmp_path / "other.mcap"
+    write_recording(path, {"/tach1/raw": (50_000.0, t1, "V"), "/tach2/raw": (50_000.0, t2, "V"),
+                           "/ecs1/code": (200_000.0, code, "code")},
+                    rig_text=RIG, message_len=1000, t0_ns=1_700_000_000_000_000_000)
+    return path, {"/tach1/raw": t1, "/tach2/raw": t2, "/ecs1/code": code}
+
+
+@pytest.mark.parametrize("chunk_ms", [None, 0.005, 1, 37, 1000])
+def test_source_reads_other_software_exactly(other_software_recording, chunk_ms):
+    path, truth = other_software_recording
+    src = McapSource(path, chunk_ms=chunk_ms)
+    got = {}
+    for c in src:
+        assert isinstance(c, Chunk)
+        got.setdefault(c.signal, []).append(c)
+        if chunk_ms:
+            n = max(1, round(c.rate_hz * chunk_ms / 1000))
+            assert c.start // n == (c.stop - 1) // n  # never across a chunk boundary of the grid
+    assert src.rig_text == RIG
+    for topic, x in truth.items():
+        cs = got[topic]
+        assert cs[0].start == 0 and all(a.stop == b.start for a, b in zip(cs, cs[1:]))
+        y = np.concatenate([c.samples for c in cs])
+        assert y.dtype == x.dtype and np.array_equal(y, x)
+
+
+def test_time_range_and_topic_selection(other_software_recording):
+    path, truth = other_software_recording
+    src = McapSource(path, topics=["/ecs1/code"], start_s=0.1, end_s=0.3, chunk_ms=10)
+    cs = list(src)
+    assert {c.signal for c in cs} == {"/ecs1/code"}
+    assert cs[0].start == 20_000 and cs[-1].stop == 60_000
+    assert np.array_equal(np.concatenate([c.samples for c in cs]), truth["/ecs1/code"][20_000:60_000])
+    with pytest.raises(RecordingError, match="no channel /nope"):
+        McapSource(path, topics=["/nope"])
+
+
+def test_info_describes_other_software(other_software_recording):
+    path, _ = other_software_recording
+    d = describe(path)
+    rows = {c["topic"]: c for c in d["channels"]}
+    assert rows["/ecs1/code"]["rate_hz"] == 200_000 and rows["/ecs1/code"]["dtype"] == "<i4"
+    assert rows["/tach1/raw"]["samples"] == 25_000 and rows["/tach1/raw"]["duration_s"] == 0.5
+    assert rows["/tach1/raw"]["messages"] == 25 and rows["/tach1/raw"]["gaps"] == []
+    out = subprocess.run([sys.executable, "-m", "pipeline", "info", str(path)],
+                         capture_output=True, text=True, check=True).stdout
+    assert "/ecs1/code" in out and "200000 Hz" in out and "rig torque" in out
+
+
+def test_gap_is_reported(tmp_path):
+    x = np.arange(10_000, dtype=np.float64)
+    path = tmp_path / "gap.mcap"
+    write_recording(path, {"/a": (1000.0, x, "V"), "/b": (1000.0, x, "V")}, message_len=1000,
+                    drop={"/a": {3, 4}})
+    seen = []
+    src = McapSource(path, chunk_ms=300, on_gap=lambda *g: seen.append(g))
+    cs = [c for c in src if c.signal == "/a"]
+    assert seen == [("/a", 3000, 2000)] and src.channels["/a"].gaps == [(3000, 2000)]
+    assert src.channels["/b"].gaps == []
+    assert [c.start for c in cs if c.start >= 2700][:2] == [2700, 5000]
+    assert np.array_equal(np.concatenate([c.samples for c in cs]), np.r_[x[:3000], x[5000:]])
+
+
+def test_sink_writes_contract_and_reads_back(tmp_path):
+    path = tmp_path / "res.mcap"
+    x = np.linspace(0, 1, 100_001)
+    with McapSink(path, rig_text=RIG, command="rotorscope replay x", source="x.mcap") as sink:
+        for k in range(0, len(x), 777):
+            sink.write(Chunk("/torque/twist", k, 10_000.0, x[k:k + 777], "rad", 5_000_000))
+        sink.write(EventChunk("/clearance/ecs1/passages",
+                              {"index": np.array([3, 8]), "blade": np.array([0, 1], np.int32),
+                               "clearance_mm": np.array([1.0, 1.1])}, 10_000.0, 9,
+                              origin_ns=5_000_000))
+    with open(path, "rb") as f:
+        r = make_reader(f)
+        msgs = [(s, c, m) for s, c, m in r.iter_messages()]
+        atts = {a.name: a.data for a in r.iter_attachments()}
+        meta = {m.name: m.metadata for m in r.iter_metadata()}
+    assert atts["rig.toml"].decode() == RIG and meta["rotorscope"]["command"] == "rotorscope replay x"
+    twist = [decode_samples(m.data) for s, c, m in msgs if c.topic == "/torque/twist"]
+    assert all(len(t.samples) >= 4096 for t in twist[:-1])
+    assert np.array_equal(np.concatenate([t.samples for t in twist]), x)
+    for t, (s, c, m) in zip(twist, [m for m in msgs if m[1].topic == "/torque/twist"]):
+        assert m.log_time == t.t0_ns
+    assert twist[1].t0_ns == 5_000_000 + len(twist[0].samples) * 100_000
+    src = McapSource(path)
+    ev = [c for c in src if isinstance(c, EventChunk)]
+    assert ev[0].fields["t_ns"].tolist() == [5_000_000 + 300_000, 5_000_000 + 800_000]
+
+
+def test_not_an_mcap(tmp_path):
+    p = tmp_path / "x.mcap"
+    p.write_text("hello")
+    with pytest.raises(RecordingError, match="not an MCAP"):
+        McapSource(p)
+    r = subprocess.run([sys.executable, "-m", "pipeline", "info", str(p)], capture_output=True, text=True)
+    assert r.returncode == 2 and "not an MCAP" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_results_open_in_rerun_mcap_importer(tmp_path):
+    from pathlib import Path
+    rerun = Path(sys.executable).with_name("rerun")
+    if not rerun.exists():
+        pytest.skip("rerun CLI not installed beside this Python")
+    path = tmp_path / "res.mcap"
+    with McapSink(path, rig_text=RIG) as sink:
+        sink.write(Chunk("/torque/twist", 0, 1000.0, np.linspace(0, 1, 5000), "rad"))
+    r = subprocess.run([str(rerun), "mcap", "convert", str(path), "-o", str(tmp_path / "res.rrd")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "res.rrd").stat().st_size > 1000

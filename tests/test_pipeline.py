@@ -1,0 +1,81 @@
+"""Composition: wiring by name, fan-out, aligned multi-input stages, chunk invariance."""
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from pipeline import Chunk, Pipeline, PipelineError, Stage, collect, run_stage
+from pipeline.testing import assert_chunk_invariant, cut
+from stages.iir import SosFilter
+
+RATE = 1000.0
+
+
+def chunk(name, x, start=0):
+    return Chunk(name, start, RATE, np.asarray(x, dtype=np.float64), "V")
+
+
+class Difference(Stage):
+    """A two-input stage: a - b."""
+
+    def __init__(self, a, b, out):
+        self.inputs, self.outputs = (a, b), (out,)
+
+    def process(self, a, b):
+        assert a.start == b.start and len(a) == len(b)
+        return [a.derive(a.samples - b.samples, signal=self.outputs[0])]
+
+
+SOS = signal.butter(4, 0.1, output="sos")
+
+
+def test_sos_filter_alone_matches_scipy():
+    x = np.random.default_rng(1).standard_normal(5000)
+    f = SosFilter("/x", "/y", SOS)
+    out = run_stage(f, cut(chunk("/x", x), [0, 1, 1, 100, 4999]))
+    assert np.allclose(np.concatenate([o.samples for o in out]), signal.sosfilt(SOS, x), atol=1e-12)
+
+
+def make_graph():
+    return [Difference("/low_a", "/low_b", "/diff"),  # listed before its producers on purpose
+            SosFilter("/a", "/low_a", SOS), SosFilter("/b", "/low_b", SOS),
+            SosFilter("/a", "/low_a2", SOS, dtype=np.float32)]  # fan-out of /a
+
+
+def test_pipeline_wires_by_name_with_fan_out_and_alignment():
+    rng = np.random.default_rng(2)
+    a, b = rng.standard_normal(3000), rng.standard_normal(3200)
+    pipe = Pipeline(make_graph())
+    assert set(pipe.source_signals) == {"/a", "/b"}
+    out = collect(pipe.push(chunk("/a", a)) + pipe.push(chunk("/b", b, start=-200)) + pipe.finish())
+    la, lb = signal.sosfilt(SOS, a), signal.sosfilt(SOS, b)
+    assert np.allclose(out["/diff"], la - lb[200:], atol=1e-12)  # only the common index range
+    assert out["/low_a2"].dtype == np.float32
+
+
+def test_graph_chunk_invariance():
+    rng = np.random.default_rng(3)
+    inputs = {"/a": chunk("/a", rng.standard_normal(6000)), "/b": chunk("/b", rng.standard_normal(6000))}
+    assert_chunk_invariant(make_graph, inputs)
+
+
+def test_wiring_errors():
+    with pytest.raises(PipelineError, match="produced by both"):
+        Pipeline([SosFilter("/a", "/y", SOS), SosFilter("/b", "/y", SOS)])
+    with pytest.raises(PipelineError, match="cycle"):
+        Pipeline([SosFilter("/y", "/z", SOS), SosFilter("/z", "/y", SOS)])
+
+
+def test_sinks_see_every_intermediate():
+    seen = []
+
+    class Sink:
+        def write(self, item):
+            seen.append(item.signal)
+
+        def close(self):
+            seen.append("closed")
+
+    Pipeline(make_graph(), [Sink()]).run([chunk("/a", np.ones(10)), chunk("/b", np.ones(10))],
+                                         raw_to_sinks=True)
+    assert {"/a", "/b", "/low_a", "/low_b", "/low_a2", "/diff"} <= set(seen) and seen[-1] == "closed"
