@@ -1,0 +1,38 @@
+"""Issue 2's acceptance: replays with --chunk-ms 1, 37 and 1000 are bit-identical on every topic."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.cli import main
+from pipeline.results import load
+
+ROOT = Path(__file__).resolve().parents[1]
+RECORDINGS = sorted(p for p in (ROOT / "recordings").glob("*.mcap") if not p.name.endswith(".results.mcap"))
+
+
+def test_there_are_shipped_recordings():
+    assert RECORDINGS, "recordings/ holds no bench recording"
+
+
+@pytest.mark.parametrize("recording", RECORDINGS, ids=lambda p: p.stem)
+def test_chunking_does_not_change_results(recording, tmp_path):
+    results = {}
+    for ms in ("1", "37", "1000"):
+        out = tmp_path / f"r{ms}.mcap"
+        assert main(["replay", str(recording), "--out", str(out), "--chunk-ms", ms, "--quiet", "--end", "1.0"]) == 0
+        results[ms] = load(out)
+    sig1, ev1 = results["1"]
+    assert sig1, "the replay produced no signal"
+    for ms in ("37", "1000"):
+        sig, ev = results[ms]
+        assert sig.keys() == sig1.keys() and ev.keys() == ev1.keys()
+        for topic, s in sig1.items():
+            o = sig[topic]
+            assert (o.start, o.rate_hz, o.unit) == (s.start, s.rate_hz, s.unit), topic
+            assert o.samples.dtype == s.samples.dtype and np.array_equal(o.samples, s.samples, equal_nan=True), \
+                f"{topic} differs between --chunk-ms 1 and {ms}"
+        for topic, cols in ev1.items():
+            for k, v in cols.items():
+                assert np.array_equal(ev[topic][k], v, equal_nan=True), f"{topic}.{k} differs at {ms} ms"
