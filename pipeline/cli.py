@@ -16,6 +16,8 @@ from . import __version__
 COMMANDS = [
     "pipeline.commands.replay",
     "pipeline.commands.info",
+    "pipeline.commands.regress",
+    "pipeline.commands.simulate_torque",
 ]
 GROUPS = {
     "simulate": "make bench recordings with known truth",

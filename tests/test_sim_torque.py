@@ -1,0 +1,121 @@
+"""The torque bench simulator: its truth agrees with its raw signals, and it is reproducible."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from pipeline.cli import main
+from pipeline.graph import collect
+from pipeline.mcap_source import McapSource
+from pipeline.rig import parse_rig
+from pipeline.sim.torque import load_scenario, scenario_from_dict, simulate
+
+REPO = Path(__file__).resolve().parents[1]
+# a bench unlike the demo's: other seed, teeth, speed, mode, sample rate
+SCENARIO = dict(seed=11, duration_s=1.5, sample_rate_hz=80_000.0, truth_rate_hz=4_000.0, teeth=52,
+                speed_rpm=7_500.0, natural_frequency_hz=210.0, damping_ratio=0.012,
+                inertia_turbine=2.3, inertia_propellers=[120.0, 170.0], gear_ratios=[6.1, 5.2],
+                design_torque_nm=20_000.0, torque_nm=[[0.0, 20_000.0], [0.8, 20_000.0], [1.2, 24_000.0]],
+                mount_phase_rad=-2.0, pitch_error_rad=0.05, f_min_hz=100.0, f_max_hz=300.0)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    s = scenario_from_dict(dict(SCENARIO))
+    path = tmp_path_factory.mktemp("sim") / "bench.mcap"
+    simulate(s, path)
+    src = McapSource(path)
+    return s, parse_rig(src.rig_text), collect(src)
+
+
+def test_magnitudes_within_design_ranges(recording):
+    s, rig, d = recording
+    tw = np.degrees(d["/truth/twist"])
+    assert 0.5 < np.median(tw) < 1.5
+    rpm = d["/truth/speed"] * 60 / (2 * math.pi)
+    assert 6_000 < rpm.min() and rpm.max() < 15_000
+    assert 3_000 < s.teeth * rpm.min() / 60 and s.teeth * rpm.max() / 60 < 15_000
+    assert d["/tach1/raw"].dtype == np.float32 and d["/tach2/raw"].dtype == np.float32
+    assert rig.torque.teeth == s.teeth and rig.torque.tracker.f_max_hz == 300.0
+
+
+def test_truth_relations(recording):
+    """Torque = c·δα (eq. 17) and ω̃² = c·k_J with the rig's inertias (eq. 22)."""
+    _, rig, d = recording
+    assert np.allclose(d["/truth/torque"], d["/truth/stiffness"] * d["/truth/twist"], rtol=1e-12)
+    w = 2 * math.pi * d["/truth/frequency"]
+    assert np.allclose(w ** 2, d["/truth/stiffness"] * rig.torque.k_j, rtol=1e-12)
+
+
+def _carrier_phase(u, fs, f_lo, f_hi):
+    sos = signal.butter(4, [f_lo, f_hi], "bandpass", fs=fs, output="sos")
+    return np.unwrap(np.angle(signal.hilbert(signal.sosfiltfilt(sos, u.astype(np.float64)))))
+
+
+def test_truth_twist_and_speed_from_hilbert_phase(recording):
+    """Offline: Hilbert phases of the two carriers, difference over whole revolutions = n·δα + ψ0."""
+    s, rig, d = recording
+    fs, n = s.sample_rate_hz, s.teeth
+    f_tooth = n * s.speed_rpm / 60
+    p1 = _carrier_phase(d["/tach1/raw"], fs, 0.6 * f_tooth, 1.5 * f_tooth)
+    p2 = _carrier_phase(d["/tach2/raw"], fs, 0.6 * f_tooth, 1.5 * f_tooth)
+    rev = int(round(fs * 60 / s.speed_rpm))
+    box = np.ones(rev) / rev
+    psi = np.convolve(p2 - p1, box, mode="same")
+    k = np.round((psi[rev] - rig.torque.phase_offset_rad - n * d["/truth/twist"][0]) / (2 * np.pi))
+    twist = (psi - 2 * np.pi * k - rig.torque.phase_offset_rad) / n
+    decim = int(fs / s.truth_rate_hz)
+    truth = np.convolve(d["/truth/twist"], np.ones(rev // decim) / (rev // decim), mode="same")
+    sl = slice(2 * rev // decim, len(truth) - 2 * rev // decim)
+    err = np.abs(twist[::decim][sl] / truth[sl] - 1)
+    assert np.median(err) < 0.005, np.median(err)
+    speed = np.gradient(np.convolve(p1, box, mode="same"))[::decim] * fs / n
+    assert np.median(np.abs(speed[sl] / d["/truth/speed"][sl] - 1)) < 1e-3
+
+
+def test_truth_frequency_is_the_vibration_peak(recording):
+    """The PSD peak of both sensors' low-passed signals sits at the truth's torsional frequency."""
+    s, _, d = recording
+    fs = s.sample_rate_hz
+    sos = signal.butter(6, 2 * s.f_max_hz, fs=fs, output="sos")
+    f_true = d["/truth/frequency"][0]
+    amps = []
+    for topic in ("/tach1/raw", "/tach2/raw"):
+        v = signal.sosfiltfilt(sos, d[topic].astype(np.float64))[::8]
+        f, p = signal.welch(v, fs=fs / 8, nperseg=len(v) // 4)
+        band = (f > s.f_min_hz) & (f < s.f_max_hz)
+        peak = f[band][np.argmax(p[band])]
+        near = np.abs(f - peak) < 10.0
+        centroid = np.sum(f[near] * p[near]) / np.sum(p[near])
+        assert abs(centroid / f_true - 1) < 0.01, (centroid, f_true)
+        amps.append(np.sqrt(p[band].sum()))
+    (j1, j2), (i1, i2) = s.inertia_propellers, s.gear_ratios
+    ratio = s.inertia_turbine * (i1 ** 2 / j1 + i2 ** 2 / j2)  # eq. 9
+    assert amps[0] / amps[1] == pytest.approx(ratio, rel=0.05)
+
+
+def test_demo_regenerates_bit_for_bit(tmp_path):
+    demo = REPO / "recordings" / "torque_demo.mcap"
+    out = tmp_path / "again.mcap"
+    assert main(["simulate", "torque", "--scenario", str(REPO / "recordings" / "torque_demo.scenario.toml"),
+                 "--out", str(out)]) == 0
+    a, b = collect(McapSource(demo)), collect(McapSource(out))
+    assert a.keys() == b.keys() and len(a) == 7
+    for topic in a:
+        assert a[topic].dtype == b[topic].dtype and np.array_equal(a[topic], b[topic]), topic
+    assert McapSource(demo).rig_text == McapSource(out).rig_text
+
+
+def test_bad_scenario_is_a_user_error(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("teeth = 40\nspeeed_rpm = 3\n")
+    assert main(["simulate", "torque", "--scenario", str(bad), "--out", str(tmp_path / "x.mcap")]) == 2
+    assert "speeed_rpm" in capsys.readouterr().err
+
+
+def test_seed_override_changes_noise_only(tmp_path):
+    s = load_scenario(REPO / "recordings" / "torque_demo.scenario.toml", seed=5, duration_s=0.05)
+    assert s.seed == 5 and s.duration_s == 0.05 and s.teeth == 40
