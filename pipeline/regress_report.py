@@ -66,53 +66,70 @@ def _plot_name(rec: Path, topic: str) -> str:
     return rec.name[:-len(".mcap")] + topic.replace("/", "_") + ".png"
 
 
-def _trace_axes(ax, e: dict, a: dict, top_e: dict, top_a: dict, label: str) -> None:
+def _overlay(ax, ax_diff, x, e: dict, a: dict, key: str, tol: dict, xlabel: str, ylabel: str,
+             points: bool) -> None:
+    """Expected and actual ``key`` over ``x``, and below them actual - expected in its band."""
     import numpy as np
-    for top, block, style, name in ((top_e, e, "-", "expected"), (top_a, a, "--", "actual")):
-        y = np.asarray(block["trace"], dtype=float)
-        t = top["start_s"] + (np.arange(len(y)) + 0.5) * top["duration_s"] / max(1, len(y))
-        ax.plot(t, y, style, label=name, lw=1.2)
-    ax.set_xlabel("time, s")
-    ax.set_ylabel(label)
+
+    ye, ya = np.asarray(e[key], dtype=float), np.asarray(a[key], dtype=float)
+    style = {"marker": "o", "ls": "none", "ms": 4} if points else {"lw": 1.2}
+    ax.plot(x, ye, label="expected", **style)
+    ax.plot(x, ya, label="actual", **{**style, "marker": "x"} if points else {"ls": "--", "lw": 1.2})
+    ax.set_ylabel(ylabel)
     ax.legend(loc="best", fontsize=8)
-    ax.grid(alpha=0.3)
+    allowed = float(tol["abs"]) + float(tol["rel"]) * np.abs(ye)
+    ax_diff.fill_between(x, -allowed, allowed, color="0.85", step="mid", label="tolerance")
+    ax_diff.plot(x, ya - ye, "r" + ("x" if points else "-"), lw=1, label="actual - expected")
+    ax_diff.set_ylabel("difference")
+    ax_diff.set_xlabel(xlabel)
+    ax_diff.legend(loc="best", fontsize=8)
+    for a_ in (ax, ax_diff):
+        a_.grid(alpha=0.3)
+
+
+def _panels(e: dict, a: dict, topic: str) -> list[tuple]:
+    """(x, expected table, actual table, key, tolerance, x label, y label, points) to draw."""
+    import numpy as np
+
+    def times(n):
+        return e["start_s"] + (np.arange(n) + 0.5) * e["duration_s"] / max(1, n)
+
+    if "trace" in e and "trace" in a and len(e["trace"]) == len(a["trace"]):
+        return [(times(len(e["trace"])), e, a, "trace", e["tolerance"], "time, s",
+                 f"{topic} [{e.get('unit', '')}]", False)]
+    panels = []
+    for col, block in e.items():
+        other = a.get(col)
+        if isinstance(block, dict) and "trace" in block and isinstance(other, dict) \
+                and len(block["trace"]) == len(other.get("trace", ())):
+            panels.append((times(len(block["trace"])), block, other, "trace", block["tolerance"],
+                           "time, s", f"{col} (bucket means)", False))
+    pe, pa = e.get("per_blade"), a.get("per_blade")
+    if pe and pa and pe["blade"] == pa["blade"]:
+        panels.append((np.asarray(pe["blade"]), pe, pa, "mean", pe["tolerance"], "blade",
+                       f"{pe['column']}: mean per blade", True))
+    return panels
 
 
 def plot_topic(path: Path, o: Outcome, topic: str) -> bool:
-    """Overlay expected and actual traces of ``topic``; False when one side has none."""
+    """Overlay expected and actual traces of ``topic``; False when there is nothing to draw."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     e, a = o.expected["topics"].get(topic), o.actual["topics"].get(topic)
-    if e is None or a is None:
-        return False
-    panels = []
-    if "trace" in e and "trace" in a:
-        panels.append(("trace", e, a, f"{topic} [{e.get('unit', '')}]"))
-    for col, block in e.items():
-        if isinstance(block, dict) and "trace" in block and "trace" in a.get(col, {}):
-            panels.append(("trace", block, a[col], f"{col} (bucket means)"))
-    if "per_blade" in e and "per_blade" in a:
-        panels.append(("blades", e["per_blade"], a["per_blade"], e["per_blade"]["column"]))
+    panels = [] if e is None or a is None else _panels(e, a, topic)
     if not panels:
         return False
-    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 3.2 * len(panels)), squeeze=False)
-    for ax, (kind, pe, pa, label) in zip(axes[:, 0], panels):
-        if kind == "trace":
-            _trace_axes(ax, pe, pa, e, a, label)
-        else:
-            ax.errorbar(pe["blade"], pe["mean"], yerr=pe["std"], fmt="o", ms=3, label="expected")
-            ax.errorbar(pa["blade"], pa["mean"], yerr=pa["std"], fmt="x", ms=4, label="actual")
-            ax.set_xlabel("blade")
-            ax.set_ylabel(f"{label}: mean ± std")
-            ax.legend(loc="best", fontsize=8)
-            ax.grid(alpha=0.3)
+    fig, axes = plt.subplots(2 * len(panels), 1, figsize=(9, 4.4 * len(panels)), squeeze=False,
+                             gridspec_kw={"height_ratios": [2, 1] * len(panels)})
+    for k, (x, pe, pa, key, tol, xlabel, ylabel, points) in enumerate(panels):
+        _overlay(axes[2 * k, 0], axes[2 * k + 1, 0], x, pe, pa, key, tol, xlabel, ylabel, points)
     w = _worst([m for m in o.moves if m.topic == topic])
     fig.suptitle(f"{o.recording.name}: {topic}" + (f" — worst: {w.quantity}" if w else ""),
                  fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=80)
     plt.close(fig)
     return True
 
