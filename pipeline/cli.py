@@ -18,6 +18,8 @@ COMMANDS = [
     "pipeline.commands.info",
     "pipeline.commands.regress",
     "pipeline.commands.simulate_torque",
+    "pipeline.commands.simulate_clearance",
+    "pipeline.commands.influence",
 ]
 GROUPS = {
     "simulate": "make bench recordings with known truth",
