@@ -1,0 +1,411 @@
+"""Reading an MCAP file record by record, surviving damage.
+
+The ``mcap`` library's readers stop at the first damaged byte. Bench files are messy (a logger
+that died leaves no summary and maybe half a record; a disk error leaves garbage inside a
+chunk), so :class:`McapScan` reads the records itself: every chunk is decompressed and checked
+against its CRC on its own, a damaged record is reported and skipped, and after garbage bytes
+the reader resynchronises on the next well-formed chunk. Messages come out in groups (one per
+chunk); :func:`time_ordered` merges groups stored out of time order.
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+import struct
+import zlib
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable, Iterable, Iterator, NamedTuple
+
+MAGIC = b"\x89MCAP0\r\n"
+HEADER, FOOTER, SCHEMA, CHANNEL, MESSAGE, CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+ATTACHMENT, METADATA, DATA_END = 0x09, 0x0C, 0x0F
+KNOWN_OPCODES = set(range(0x01, 0x10))
+NAMES = {HEADER: "header", FOOTER: "footer", SCHEMA: "schema", CHANNEL: "channel",
+         MESSAGE: "message", CHUNK: "chunk", 0x07: "message index", 0x08: "chunk index",
+         ATTACHMENT: "attachment", 0x0A: "attachment index", 0x0B: "statistics",
+         METADATA: "metadata", 0x0D: "metadata index", 0x0E: "summary offset", DATA_END: "data end"}
+#: chunks whose time ranges may interleave (out-of-order storage) and still come out in order
+REORDER_WINDOW = 8
+_RESYNC_BLOCK = 1 << 20
+
+
+class Problem(NamedTuple):
+    kind: str          # a key of pipeline.diagnostics.KINDS
+    offset: int        # byte offset in the file
+    detail: str
+    t_ns: int | None   # recording time concerned, when known
+    duration_ns: int = 0
+
+
+class Message(NamedTuple):
+    log_time: int
+    channel_id: int
+    data: bytes
+
+
+@dataclass
+class Group:
+    """The messages of one chunk (or one unchunked message), sorted by log time."""
+
+    offset: int
+    messages: list[Message]
+    crc: int = 0
+
+    @property
+    def start_ns(self) -> int:
+        return self.messages[0].log_time
+
+    @property
+    def end_ns(self) -> int:
+        return self.messages[-1].log_time
+
+
+class Damaged(Exception):
+    """A record that does not parse."""
+
+
+class _Body:
+    """Sequential little-endian reads from a record body, raising :class:`Damaged` past its end."""
+
+    def __init__(self, data, pos: int = 0, end: int | None = None):
+        self.data, self.pos = data, pos
+        self.end = len(data) if end is None else end
+
+    def take(self, n: int):
+        if n < 0 or self.pos + n > self.end:
+            raise Damaged(f"field runs past the record end ({self.pos}+{n} > {self.end})")
+        v = self.data[self.pos:self.pos + n]
+        self.pos += n
+        return v
+
+    def u16(self) -> int:
+        return struct.unpack("<H", self.take(2))[0]
+
+    def u32(self) -> int:
+        return struct.unpack("<I", self.take(4))[0]
+
+    def u64(self) -> int:
+        return struct.unpack("<Q", self.take(8))[0]
+
+    def string(self) -> str:
+        try:
+            return bytes(self.take(self.u32())).decode("utf-8")
+        except UnicodeDecodeError:
+            raise Damaged("a string is not UTF-8") from None
+
+    def string_map(self) -> dict[str, str]:
+        end = self.pos + self.u32()
+        out = {}
+        while self.pos < end:
+            k = self.string()
+            out[k] = self.string()
+        if self.pos != end:
+            raise Damaged("a map runs past its length")
+        return out
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == "":
+        return bytes(data)
+    if size > 64 * len(data) + (1 << 20):
+        raise Damaged(f"implausible uncompressed size {size} for {len(data)} bytes")
+    try:
+        if compression == "zstd":
+            import zstandard
+            return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
+        if compression == "lz4":
+            import lz4.frame
+            return lz4.frame.decompress(bytes(data))
+    except Exception as e:  # each library has its own error types
+        raise Damaged(f"{compression} data do not decompress ({e})") from None
+    raise Damaged(f"unknown compression {compression!r}")
+
+
+@dataclass
+class ChunkHeader:
+    start_ns: int
+    end_ns: int
+    size: int
+    crc: int
+    compression: str
+    data_pos: int
+    data_len: int
+
+
+def parse_chunk_header(body) -> ChunkHeader:
+    b = _Body(body)
+    start, end, size, crc = b.u64(), b.u64(), b.u64(), b.u32()
+    comp = b.string()
+    n = b.u64()
+    if b.pos + n > len(body):
+        raise Damaged("chunk data run past the record end")
+    return ChunkHeader(start, end, size, crc, comp, b.pos, n)
+
+
+@dataclass
+class McapScan:
+    """Schemas, channels, attachments and metadata met so far, and the message groups.
+
+    ``report(problem)`` receives every damaged or missing part (None: ignore them).
+    """
+
+    f: object
+    report: Callable[[Problem], None] | None = None
+    schemas: dict[int, str] = field(default_factory=dict)        # id -> schema name
+    channels: dict[int, tuple[str, int]] = field(default_factory=dict)  # id -> (topic, schema id)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    finished: bool = False    # a footer (or data end) was reached
+    last_ns: int | None = None  # latest message time read so far
+
+    def __post_init__(self):
+        self.size = os.fstat(self.f.fileno()).st_size
+
+    def _problem(self, kind, offset, detail, t_ns=None, duration_ns=0) -> None:
+        if t_ns is None:
+            t_ns = self.last_ns
+        if self.report is not None:
+            self.report(Problem(kind, offset, detail, t_ns, duration_ns))
+
+    def _read(self, pos: int, n: int) -> bytes:
+        self.f.seek(pos)
+        return self.f.read(n)
+
+    # -- the data section, linearly -------------------------------------------------------
+    def linear(self) -> Iterator[Group]:
+        """Every group in file order, from the first record to the footer or the file's end."""
+        pos = len(MAGIC)
+        while True:
+            if pos + 9 > self.size:
+                if pos < self.size:
+                    self._problem("truncated", pos, f"the file ends {self.size - pos} bytes into a "
+                                  "record header; the rest of the recording is missing")
+                else:
+                    self._problem("unfinished", pos, "no summary and no footer: the writer did "
+                                  "not finish; read linearly to the last whole record")
+                return
+            opcode, length = struct.unpack("<BQ", self._read(pos, 9))
+            if opcode not in KNOWN_OPCODES or opcode == HEADER and pos != len(MAGIC):
+                nxt = self._resync(pos + 1)
+                self._problem("corrupt", pos, f"garbage bytes {pos}..{nxt if nxt else self.size} "
+                              "(no valid record): skipped")
+                if nxt is None:
+                    return
+                pos = nxt
+                continue
+            end = pos + 9 + length
+            if end > self.size:
+                nxt = self._resync(pos + 1)
+                if nxt is None:
+                    self._problem("truncated", pos, f"the file ends inside a {NAMES[opcode]} record "
+                                  f"(byte {pos}, {end - self.size} bytes missing); the recording "
+                                  "is read up to there", self._chunk_start(pos))
+                    return
+                self._problem("corrupt", pos, f"a {NAMES[opcode]} record at byte {pos} claims "
+                              f"{length} bytes: skipped up to byte {nxt}")
+                pos = nxt
+                continue
+            if opcode in (FOOTER, DATA_END):
+                self.finished = True
+                return
+            body = self._read(pos + 9, length)
+            group = self._record(opcode, body, pos)
+            if group is not None:
+                yield self._seen(group)
+            pos = end
+
+    def _seen(self, g: Group) -> Group:
+        self.last_ns = g.end_ns if self.last_ns is None else max(self.last_ns, g.end_ns)
+        return g
+
+    def _chunk_start(self, pos: int) -> int | None:
+        """The start time of a (possibly cut) chunk record at ``pos``, when its header is whole."""
+        head = self._read(pos, 9 + 24)
+        if len(head) == 33 and head[0] == CHUNK:
+            return struct.unpack_from("<Q", head, 9)[0]
+        return None
+
+    def _record(self, opcode: int, body: bytes, pos: int) -> Group | None:
+        try:
+            if opcode == CHUNK:
+                return self._chunk(body, pos)
+            if opcode in (SCHEMA, CHANNEL):
+                self._definition(opcode, _Body(body))
+            elif opcode == MESSAGE:
+                m = self._message(_Body(body))
+                return Group(pos, [m])
+            elif opcode == ATTACHMENT:
+                self._attachment(body)
+            elif opcode == METADATA:
+                b = _Body(body)
+                name = b.string()
+                self.metadata[name] = b.string_map()
+        except Damaged as e:
+            self._problem("corrupt", pos, f"a {NAMES[opcode]} record at byte {pos} is damaged "
+                          f"({e}): skipped")
+        return None
+
+    def _definition(self, opcode: int, b: _Body) -> None:
+        if opcode == SCHEMA:
+            sid = b.u16()
+            self.schemas[sid] = b.string()
+        else:
+            cid, sid = b.u16(), b.u16()
+            self.channels[cid] = (b.string(), sid)
+
+    def _message(self, b: _Body) -> Message:
+        cid, _seq, log_time, _pub = struct.unpack("<HIQQ", b.take(22))
+        return Message(log_time, cid, bytes(b.take(b.end - b.pos)))
+
+    def _attachment(self, body: bytes) -> None:
+        b = _Body(body)
+        b.u64(), b.u64()
+        name = b.string()
+        b.string()
+        data = b.take(b.u64())
+        crc_pos = b.pos
+        crc = b.u32()
+        if crc and zlib.crc32(body[:crc_pos]) != crc:
+            raise Damaged("attachment fails its CRC")
+        self.attachments[name] = bytes(data)
+
+    def _chunk(self, body: bytes, pos: int) -> Group | None:
+        h = None
+        try:
+            h = parse_chunk_header(body)
+            data = _decompress(h.compression, body[h.data_pos:h.data_pos + h.data_len], h.size)
+            if len(data) != h.size:
+                raise Damaged(f"{len(data)} bytes uncompressed, header says {h.size}")
+            if h.crc and zlib.crc32(data) != h.crc:
+                raise Damaged("its CRC does not match")
+            return self._chunk_records(data, pos, h.crc)
+        except Damaged as e:
+            when = ""
+            if h is not None and h.end_ns >= h.start_ns:
+                when = f", messages {h.start_ns}..{h.end_ns} ns"
+            self._problem("corrupt", pos, f"chunk at byte {pos}{when} is damaged ({e}): its "
+                          "messages are skipped", None if h is None else h.start_ns,
+                          0 if h is None else max(0, h.end_ns - h.start_ns))
+            return None
+
+    def _chunk_records(self, data: bytes, pos: int, crc: int) -> Group | None:
+        mv = memoryview(data)
+        k, n = 0, len(data)
+        messages: list[Message] = []
+        while k < n:
+            if k + 9 > n:
+                raise Damaged("a record header runs past the chunk end")
+            opcode, length = struct.unpack_from("<BQ", mv, k)
+            if k + 9 + length > n:
+                raise Damaged(f"a {NAMES.get(opcode, 'record')} runs past the chunk end")
+            b = _Body(mv, k + 9, k + 9 + length)
+            if opcode == MESSAGE:
+                messages.append(self._message(b))
+            elif opcode in (SCHEMA, CHANNEL):
+                self._definition(opcode, b)
+            k += 9 + length
+        if not messages:
+            return None
+        messages.sort(key=lambda m: m.log_time)
+        return Group(pos, messages, crc)
+
+    def _resync(self, pos: int) -> int | None:
+        """The offset of the next well-formed chunk (or data-end) record at or after ``pos``."""
+        while pos < self.size:
+            block = self._read(pos, _RESYNC_BLOCK)
+            k = _next_tag(block, 0)
+            while k >= 0:
+                if self._plausible(pos + k):
+                    return pos + k
+                k = _next_tag(block, k + 1)
+            pos += _RESYNC_BLOCK
+        return None
+
+    def _plausible(self, pos: int) -> bool:
+        """A chunk record whose lengths agree and whose compression is known, or a data end."""
+        head = self._read(pos, 9 + 48)
+        if len(head) < 9:
+            return False
+        opcode, length = struct.unpack_from("<BQ", head)
+        if opcode == DATA_END:
+            return length == 4 and pos + 13 <= self.size
+        if len(head) < 9 + 40 or pos + 9 + length > self.size:
+            return False
+        comp_len = struct.unpack_from("<I", head, 9 + 28)[0]
+        if comp_len not in (0, 3, 4):
+            return False
+        comp = head[9 + 32:9 + 32 + comp_len]
+        if comp not in (b"", b"lz4", b"zstd"):
+            return False
+        data_len = struct.unpack_from("<Q", head, 9 + 32 + comp_len)[0]
+        return 40 + comp_len + data_len == length
+
+    # -- the chunks an index points to -----------------------------------------------------
+    def indexed(self, chunk_indexes: Iterable) -> Iterator[Group]:
+        """The chunks of a summary's chunk index, in order of their start time."""
+        for ci in sorted(chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset)):
+            pos = ci.chunk_start_offset
+            head = self._read(pos, 9)
+            ok = len(head) == 9 and head[0] == CHUNK
+            length = struct.unpack_from("<Q", head, 1)[0] if ok else 0
+            if not ok or pos + 9 + length > self.size:
+                self._problem("corrupt", pos, f"the index points to no chunk at byte {pos}: its "
+                              "messages are skipped", ci.message_start_time,
+                              ci.message_end_time - ci.message_start_time)
+                continue
+            g = self._chunk(self._read(pos + 9, length), pos)
+            if g is not None:
+                yield self._seen(g)
+
+
+def _next_tag(block: bytes, k: int) -> int:
+    """The next position at or after ``k`` holding a chunk or data-end opcode (-1: none)."""
+    hits = [i for i in (block.find(b"\x06", k), block.find(b"\x0f", k)) if i >= 0]
+    return min(hits) if hits else -1
+
+
+def time_ordered(groups: Iterable[Group], window: int = REORDER_WINDOW,
+                 on_reorder: Callable[[Group, int], None] | None = None,
+                 on_duplicate: Callable[[Group, Group], None] | None = None) -> Iterator[Message]:
+    """Messages of ``groups`` in log-time order, for groups displaced by fewer than ``window``.
+
+    A group whose bytes repeat one of the last ``window`` groups (same CRC and messages) is a
+    duplicated chunk: ``on_duplicate(group, original)`` and it is dropped. A group starting
+    before the latest time already seen is ``on_reorder(group, latest_ns)``.
+    """
+    heap: list[tuple[int, int, Message]] = []
+    recent: deque[Group] = deque(maxlen=window)
+    serial = 0
+    latest = None
+    for g in groups:
+        dup = next((r for r in recent if _same(r, g)), None)
+        if dup is not None:
+            if on_duplicate:
+                on_duplicate(g, dup)
+            continue
+        if latest is not None and g.start_ns < latest and on_reorder:
+            on_reorder(g, latest)
+        latest = g.end_ns if latest is None else max(latest, g.end_ns)
+        recent.append(g)
+        for m in g.messages:
+            heapq.heappush(heap, (m.log_time, serial, m))
+            serial += 1
+        watermark = min(r.start_ns for r in recent)
+        while heap and heap[0][0] < watermark:
+            yield heapq.heappop(heap)[2]
+    while heap:
+        yield heapq.heappop(heap)[2]
+
+
+def _same(a: Group, b: Group) -> bool:
+    if len(a.messages) != len(b.messages) or a.start_ns != b.start_ns or a.end_ns != b.end_ns:
+        return False
+    if a.crc and b.crc:
+        return a.crc == b.crc
+    return a.messages == b.messages
+
+
+__all__ = ["Group", "McapScan", "Message", "Problem", "REORDER_WINDOW", "parse_chunk_header",
+           "time_ordered"]
