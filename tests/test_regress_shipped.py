@@ -7,10 +7,15 @@ on two local processes and on a Dask cluster. Every recording must carry its exp
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from pipeline import EventChunk, concat
 from pipeline.cli import main
+from pipeline.mcap_sink import McapSink
+from pipeline.mcap_source import McapSource
 from pipeline.regress import expected_path, find_recordings, summarize_all
+from pipeline.rig import parse_rig
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORDINGS = find_recordings([ROOT / "recordings"]) if any((ROOT / "recordings").rglob("*.mcap")) else []
@@ -44,3 +49,47 @@ def test_dask_cluster_gives_identical_summaries(serial):
                                   dashboard_address=None) as cluster:
         on_dask = summarize_all(RECORDINGS, dask=cluster.scheduler_address)
     assert repr(on_dask) == repr(serial)
+
+
+def modified_copy(recording: Path, folder: Path) -> tuple[Path, list[str]]:
+    """A copy of ``recording`` beside a copy of its expectations, with its signals changed: the
+    turbine-end tach one sample late (torque), every probe's code dips 1 % deeper (clearance).
+    Returns the copy and the result topics that must move."""
+    src = McapSource(recording)
+    rig = parse_rig(src.rig_text)
+    samples, events = {}, []
+    for item in src:
+        if isinstance(item, EventChunk):
+            events.append(item)
+        else:
+            samples.setdefault(item.signal, []).append(item)
+    must_move = []
+    if rig.torque is not None:
+        tach = concat(samples[rig.torque.tach_turbine])
+        samples[tach.signal] = [tach.derive(np.concatenate([tach.samples[:1], tach.samples[:-1]]))]
+        must_move.append("/torque/twist")
+    for p in rig.probes:
+        code = concat(samples[p.topic])
+        x = code.samples.astype(np.float64)
+        mid = np.median(x)
+        samples[p.topic] = [code.derive(np.round(mid + 1.01 * (x - mid)).astype(code.samples.dtype))]
+        must_move.append(f"/clearance/{p.name}/passages")
+    copy = folder / recording.name
+    with McapSink(copy, rig_text=src.rig_text) as sink:
+        for chunks in samples.values():
+            for c in chunks:
+                sink.write(c)
+        for e in events:
+            sink.write(e)
+    expected_path(copy).write_bytes(expected_path(recording).read_bytes())
+    return copy, must_move
+
+
+@pytest.mark.parametrize("recording", RECORDINGS, ids=lambda p: p.stem)
+def test_modified_signals_fail_and_name_what_moved(recording, tmp_path, capsys):
+    copy, must_move = modified_copy(recording, tmp_path)
+    capsys.readouterr()
+    assert main(["regress", str(copy)]) == 1
+    out = capsys.readouterr().out
+    for topic in must_move:
+        assert f"{copy.name}: {topic}: " in out and "moved by" in out, out
