@@ -1,0 +1,203 @@
+"""Live playback: following a recording that is still being written, and pacing at recording speed.
+
+:class:`FollowSource` reads a bench logger's growing MCAP record by record, waiting for each new
+one, until the data section ends (the logger wrote its summary and footer) or the file stops
+growing for ``timeout_s``. Decoding and re-cutting into processing chunks on the global grid are
+:class:`pipeline.mcap_source.McapSource`'s own (``_samples``/``_events``/``_flush``), so a
+followed recording yields exactly the chunks of the finished file. The origin (sample index 0) is
+the earliest message time of the first chunk record (or the first message outside chunks): equal
+to the finished file's origin whenever the logger writes in time order, as loggers do.
+
+:func:`paced` delays a chunk stream so that it runs no faster than the recording.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from io import BytesIO
+from pathlib import Path
+from typing import Callable, Iterable, Iterator
+
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Attachment, Channel, Chunk as McapChunk, Message, Schema
+from mcap.stream_reader import breakup_chunk
+
+from .chunk import Chunk, EventChunk
+from .diagnostics import Coalescer, Diagnostic
+from .mcap_source import McapSource, RecordingError
+from .proto import BLADE_PASSAGES, SAMPLE_CHUNK
+from .quality import QualityConfig
+
+MAGIC = b"\x89MCAP0\r\n"
+_RECORD_HEADER = 9  # opcode (1) + length (8)
+
+
+def wait_for_file(path: Path, timeout_s: float, poll_s: float = 0.05) -> None:
+    """Wait until ``path`` exists and starts with the MCAP magic (a logger may not have begun)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with open(path, "rb") as f:
+                head = f.read(len(MAGIC))
+            if head == MAGIC:
+                return
+            if len(head) == len(MAGIC) or not MAGIC.startswith(head):
+                raise RecordingError(f"{path}: not an MCAP file")
+        except FileNotFoundError:
+            pass
+        if time.monotonic() > deadline:
+            raise RecordingError(f"{path}: no MCAP recording appeared within {timeout_s:g} s")
+        time.sleep(poll_s)
+
+
+class FollowSource(McapSource):
+    """Iterate the chunks of a growing recording as they are written (see the module docstring).
+
+    ``topics=None`` follows every SampleChunk/BladePassages channel; a requested topic that never
+    appears is an error when the recording ends. ``stop`` (a callable) ends following early.
+    """
+
+    def __init__(self, path: str | Path, topics=None, *, chunk_ms: float | None = None,
+                 on_gap: Callable[[str, int, int], None] | None = None,
+                 on_problem: Callable[[Diagnostic], None] | None = None, timeout_s: float = 10.0,
+                 poll_s: float = 0.05, stop: Callable[[], bool] | None = None):
+        # McapSource.__init__ reads a summary the growing file does not have yet: set up the
+        # state its per-channel methods use here instead.
+        self.path = Path(path)
+        self.topics = None if topics is None else list(topics)
+        self.start_s = self.end_s = None
+        self.chunk_ms, self.on_gap, self.on_problem = chunk_ms, on_gap, on_problem
+        self.quality, self.quality_config = False, QualityConfig()
+        self.diagnostics = []
+        self._coalesce, self._checks = Coalescer(self._report), {}
+        self.timeout_s, self.poll_s, self.stop = timeout_s, poll_s, stop
+        self.channels = {}
+        self.available: dict[str, str] = {}
+        self.attachments: dict[str, bytes] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.summary = None
+        self.origin_ns: int | None = None
+        self.end_ns: int | None = None
+        self.position_ns = 0
+        self.finished = False      # the data section ended (summary/footer follow)
+        self.timed_out = False
+        self._offset = 0
+        self._size = 0
+
+    def progress(self) -> float:
+        """Fraction of the bytes written so far that have been read."""
+        return 1.0 if not self._size else min(1.0, self._offset / self._size)
+
+    def __iter__(self) -> Iterator[Chunk | EventChunk]:
+        wait_for_file(self.path, self.timeout_s, self.poll_s)
+        schemas: dict[int, str] = {}
+        channels: dict[int, tuple[str, str]] = {}
+        wanted = None if self.topics is None else set(self.topics)
+        with open(self.path, "rb") as f:
+            self._offset = len(MAGIC)
+            last_growth = time.monotonic()
+            while not self.finished:
+                if self.stop is not None and self.stop():
+                    break
+                records = self._read_complete(f)
+                if not records:
+                    if time.monotonic() - last_growth > self.timeout_s:
+                        self.timed_out = True
+                        break
+                    time.sleep(self.poll_s)
+                    continue
+                last_growth = time.monotonic()
+                for rec in records:
+                    if isinstance(rec, Schema):
+                        schemas[rec.id] = rec.name
+                    elif isinstance(rec, Channel):
+                        schema = schemas.get(rec.schema_id, "")
+                        channels[rec.id] = (rec.topic, schema)
+                        self.available[rec.topic] = schema
+                    elif isinstance(rec, Attachment):
+                        self.attachments[rec.name] = rec.data
+                    elif isinstance(rec, Message):
+                        if self.origin_ns is None:
+                            self.origin_ns = rec.log_time
+                        topic, schema = channels.get(rec.channel_id, ("", ""))
+                        if wanted is not None and topic not in wanted:
+                            continue
+                        self.position_ns = max(self.position_ns, rec.log_time)
+                        self.end_ns = self.position_ns
+                        if schema == SAMPLE_CHUNK:
+                            yield from self._samples(topic, rec.data, None, None, rec.log_time)
+                        elif schema == BLADE_PASSAGES:
+                            ev = self._events(topic, rec.data, None, None, rec.log_time)
+                            if ev is not None:
+                                yield ev
+        for st in self.channels.values():
+            yield from self._flush(st)
+        self._coalesce.flush()
+        if wanted is not None and (self.finished or self.timed_out):
+            missing = sorted(wanted - set(self.available))
+            if missing:
+                have = ", ".join(sorted(self.available)) or "none"
+                raise RecordingError(f"{self.path}: no channel {', '.join(missing)} (it has: {have})")
+
+    def _read_complete(self, f) -> list:
+        """Parse every record written completely since the last call (a partial tail waits)."""
+        self._size = os.fstat(f.fileno()).st_size
+        if self._size < self._offset:
+            raise RecordingError(f"{self.path}: the file shrank while being followed")
+        out = []
+        while self._offset + _RECORD_HEADER <= self._size:
+            f.seek(self._offset)
+            head = f.read(_RECORD_HEADER)
+            opcode, length = head[0], int.from_bytes(head[1:], "little")
+            end = self._offset + _RECORD_HEADER + length
+            if end > self._size:
+                break
+            body = f.read(length)
+            if len(body) < length:
+                break
+            self._offset = end
+            if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                self.finished = True
+                break
+            out.extend(self._parse(opcode, body))
+        return out
+
+    def _parse(self, opcode: int, body: bytes) -> list:
+        stream = ReadDataStream(BytesIO(body))
+        if opcode == Opcode.CHUNK:
+            chunk = McapChunk.read(stream)
+            if self.origin_ns is None and chunk.message_start_time:
+                self.origin_ns = chunk.message_start_time
+            return breakup_chunk(chunk)
+        if opcode == Opcode.MESSAGE:
+            return [Message.read(stream, len(body))]
+        if opcode == Opcode.SCHEMA:
+            return [Schema.read(stream)]
+        if opcode == Opcode.CHANNEL:
+            return [Channel.read(stream)]
+        if opcode == Opcode.ATTACHMENT:
+            return [Attachment.read(stream)]
+        return []
+
+
+def _end_s(item: Chunk | EventChunk) -> float:
+    return item.stop / item.rate_hz
+
+
+def paced(items: Iterable[Chunk | EventChunk], speed: float = 1.0,
+          sleep: Callable[[float], None] = time.sleep) -> Iterator[Chunk | EventChunk]:
+    """Yield ``items`` no faster than ``speed`` × the recording (by each chunk's end time)."""
+    t_first = wall0 = None
+    for item in items:
+        t = _end_s(item)
+        if t_first is None:
+            t_first, wall0 = t, time.monotonic()
+        ahead = (t - t_first) / speed - (time.monotonic() - wall0)
+        if ahead > 0:
+            sleep(ahead)
+        yield item
+
+
+__all__ = ["FollowSource", "paced", "wait_for_file"]

@@ -1,0 +1,525 @@
+"""Rerun sink: every signal of a replay, logged for live visual debugging.
+
+Same protocol as :class:`pipeline.mcap_sink.McapSink` (``write(item)``, ``close()``). Samples are
+buffered per entity and sent with ``send_columns`` in batches of about ``batch_s`` of recording
+(more often when ``live``), on the duration timeline ``time``: nanoseconds since the recording
+origin, computed from the integer sample index (:func:`pipeline.chunk.indices_to_ns`). Entity
+paths mirror the topics (``/torque/speed``). A ``BladePassages`` topic ``<base>/passages`` gives
+one point series per value column (``<base>/passages/code_blade`` …), the clearance of each
+blade as its own line (``<base>/clearance/blade_07``) and a blade × revolution clearance map
+(``<base>/clearance_map``, a tensor of the last ``map_revolutions`` revolutions).
+
+Display budget: a series faster than ``budget`` samples per second of recording is decimated to
+the minimum and the maximum of each bucket of ``2·rate/budget`` samples (buckets on the global
+sample grid, so the result does not depend on chunking); ``budget=0`` keeps every sample.
+"""
+
+from __future__ import annotations
+
+import colorsys
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import quote, urlparse
+
+import numpy as np
+
+from . import __version__
+from . import _numba_cache  # noqa: F401  (before numba)
+from numba import njit
+
+from .blueprint import dashboards, to_blueprint
+from .chunk import NS_PER_S, Chunk, EventChunk, indices_to_ns
+from .errors import UserError
+from .rig import Rig
+
+TIMELINE = "time"
+DEFAULT_BUDGET = 10_000
+APPLICATION_ID = "rotorscope"
+EVENT_VALUES = ("code_blade", "code_gap", "delta_code", "clearance_mm")
+
+_PALETTE = {
+    "speed": (31, 119, 180), "twist": (255, 127, 14), "torque": (214, 39, 40),
+    "stiffness": (148, 103, 189), "frequency": (44, 160, 44), "nu": (255, 127, 14),
+    "valid": (127, 127, 127), "lock": (23, 190, 207), "env_low": (31, 119, 180),
+    "env_mid": (44, 160, 44), "env_high": (214, 39, 40), "carrier": (31, 119, 180),
+    "vibration": (214, 39, 40), "phase": (140, 86, 75), "raw": (170, 170, 170),
+    "code": (170, 170, 170), "code_blade": (214, 39, 40), "code_gap": (44, 160, 44),
+    "baseline": (255, 127, 14), "threshold": (148, 103, 189), "delta_code": (31, 119, 180),
+    "clearance_mm": (31, 119, 180), "temperature": (227, 119, 194), "f_min": (90, 90, 90),
+    "f_max": (90, 90, 90),
+}
+_TRUTH = (128, 128, 128)
+_STEP = {"valid", "lock"}
+
+
+@njit(cache=True)
+def minmax_select(keys, values, last_complete):
+    """Positions of the minimum and maximum (in time order) of each run of equal ``keys``.
+
+    Runs whose key exceeds ``last_complete`` are not selected (their bucket may still grow).
+    NaNs are ignored; an all-NaN bucket keeps its first sample, so the gap stays visible.
+    """
+    out = np.empty(2 * len(keys), dtype=np.int64)
+    k = 0
+    i = 0
+    n = len(keys)
+    while i < n and keys[i] <= last_complete:
+        lo = -1
+        hi = -1
+        j = i
+        while j < n and keys[j] == keys[i]:
+            v = values[j]
+            if v == v:
+                if lo < 0 or v < values[lo]:
+                    lo = j
+                if hi < 0 or v > values[hi]:
+                    hi = j
+            j += 1
+        if lo < 0:
+            out[k] = i
+            k += 1
+        elif lo == hi:
+            out[k] = lo
+            k += 1
+        else:
+            out[k] = min(lo, hi)
+            out[k + 1] = max(lo, hi)
+            k += 2
+        i = j
+    return out[:k]
+
+
+@dataclass
+class _Series:
+    """One logged scalar series: pending samples as (grid index, value) runs, and its decimation."""
+
+    entity: str
+    rate_hz: float            # grid of the indices (events: 1 GHz, index = ns since origin)
+    bucket: int               # grid steps per min/max bucket; 0 = keep every sample
+    idx: list = field(default_factory=list)
+    val: list = field(default_factory=list)
+    count: int = 0
+    sent: int = 0
+
+    def add(self, idx: np.ndarray, val: np.ndarray) -> None:
+        if len(idx):
+            self.idx.append(idx)
+            self.val.append(val)
+            self.count += len(idx)
+
+    def take(self, final: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Everything ready to send (decimated); keep back the bucket that may still grow."""
+        if not self.count:
+            return np.empty(0, np.int64), np.empty(0)
+        idx = self.idx[0] if len(self.idx) == 1 else np.concatenate(self.idx)
+        val = self.val[0] if len(self.val) == 1 else np.concatenate(self.val)
+        self.idx, self.val, self.count = [], [], 0
+        if not self.bucket:
+            return idx, val
+        keys = idx // self.bucket
+        last = keys[-1] if final else keys[-1] - 1
+        sel = minmax_select(keys, val, last)
+        held = np.searchsorted(keys, last, side="right")
+        if held < len(idx):
+            self.add(idx[held:], val[held:])
+        return idx[sel], val[sel]
+
+
+@dataclass
+class _ClearanceMap:
+    """Clearance of the last ``width`` revolutions, blade × revolution (NaN: not seen)."""
+
+    blades: int
+    width: int
+    data: np.ndarray = None
+    rev_hi: int | None = None
+    t_ns: int = 0
+    dirty: bool = False
+
+    def __post_init__(self):
+        self.data = np.full((self.blades, self.width), np.nan, np.float32)
+
+    def add(self, t_ns: np.ndarray, blade: np.ndarray, rev: np.ndarray, mm: np.ndarray) -> None:
+        ok = (blade >= 0) & np.isfinite(mm)
+        if not ok.any():
+            return
+        blade, rev, mm = blade[ok].astype(np.int64), rev[ok].astype(np.int64), mm[ok]
+        if blade.max() >= self.blades:  # no rig: the blade count is learned
+            grow = np.full((int(blade.max()) + 1 - self.blades, self.width), np.nan, np.float32)
+            self.data = np.vstack([self.data, grow])
+            self.blades = len(self.data)
+        hi = int(rev.max())
+        if self.rev_hi is None:
+            self.rev_hi = hi
+        elif hi > self.rev_hi:
+            shift = min(self.width, hi - self.rev_hi)
+            self.data[:, :-shift] = self.data[:, shift:].copy()
+            self.data[:, -shift:] = np.nan
+            self.rev_hi = hi
+        col = self.width - 1 - (self.rev_hi - rev)
+        keep = col >= 0
+        self.data[blade[keep], col[keep]] = mm[keep]
+        self.t_ns = max(self.t_ns, int(t_ns.max()))
+        self.dirty = True
+
+
+def _label(entity: str) -> str:
+    parts = entity.strip("/").split("/")
+    if parts[-1].startswith("blade_"):
+        return "blade " + parts[-1][6:]
+    if parts[0] in ("torque", "clearance") and len(parts) > 1:
+        parts = parts[1:]
+    if parts[0] == "tracker" and len(parts) > 1:
+        parts = parts[1:]
+    return " ".join(parts)
+
+
+def _colour(entity: str) -> tuple[int, int, int]:
+    if entity.startswith("/truth/"):
+        return _TRUTH
+    last = entity.rsplit("/", 1)[-1]
+    if last in _PALETTE:
+        return _PALETTE[last]
+    h = (sum(map(ord, entity)) * 0.618033988749895) % 1.0
+    r, g, b = colorsys.hsv_to_rgb(h, 0.65, 0.85)
+    return int(255 * r), int(255 * g), int(255 * b)
+
+
+def _blade_colour(b: int, blades: int) -> tuple[int, int, int]:
+    r, g, b_ = colorsys.hsv_to_rgb((b / max(1, blades)) % 1.0, 0.75, 0.9)
+    return int(255 * r), int(255 * g), int(255 * b_)
+
+
+class RerunSink:
+    """Log chunks and event chunks to a ``rerun.RecordingStream`` (see the module docstring).
+
+    ``rig`` gives the tracker's search range, the blade counts and the raw input names for the
+    blueprint; ``live`` sends the blueprint as soon as the entities are known (else at close)
+    and flushes at least every ``live_flush_s`` of wall time.
+    """
+
+    def __init__(self, recording, *, rig: Rig | None = None, source: str | None = None,
+                 command: str | None = None, budget: float = DEFAULT_BUDGET, batch_s: float = 1.0,
+                 live: bool = False, live_flush_s: float = 0.25, map_revolutions: int = 256,
+                 blueprint: bool = True, max_pending: int = 4_000_000):
+        if budget < 0:
+            raise UserError(f"the rerun display budget must be >= 0, got {budget}")
+        import rerun as rr
+        self.rr, self.rec, self.rig = rr, recording, rig
+        self.budget, self.batch_ns = float(budget), int(batch_s * NS_PER_S)
+        self.live, self.live_flush_s, self.map_revolutions = live, live_flush_s, map_revolutions
+        self.blueprint, self.max_pending = blueprint, max_pending
+        self.series: dict[str, _Series] = {}
+        self.maps: dict[str, _ClearanceMap] = {}
+        self.entities: set[str] = set()
+        self._tabs = None
+        self._origin_ns: int | None = None
+        self._head_ns = 0          # latest recording time written, ns since origin
+        self._flushed_ns = 0
+        self._wall = time.monotonic()
+        self._pending = 0
+        self._closed = False
+        recording.set_log_time_enabled(False)
+        recording.set_log_tick_enabled(False)
+        props = {"version": __version__}
+        if source:
+            props["source"] = str(source)
+            recording.send_recording_name(Path(source).name)
+        if command:
+            props["command"] = command
+        if rig is not None:
+            props["rig"] = rig.text
+        recording.send_property("rotorscope", rr.AnyValues(**props))
+
+    # -- series bookkeeping -------------------------------------------------------------
+
+    def _series(self, entity: str, rate_hz: float, *, points: bool = False,
+                colour=None, label: str | None = None) -> _Series:
+        s = self.series.get(entity)
+        if s is not None:
+            return s
+        rr = self.rr
+        bucket = 0
+        if self.budget and rate_hz > self.budget:
+            bucket = int(np.ceil(2.0 * rate_hz / self.budget))
+        s = self.series[entity] = _Series(entity, rate_hz, bucket)
+        self.entities.add(entity)
+        colour = colour or _colour(entity)
+        label = label or _label(entity)
+        if points:
+            style = rr.SeriesPoints(names=label, colors=[colour], marker_sizes=[2.5])
+        else:
+            last = entity.rsplit("/", 1)[-1]
+            kw = {}
+            if rate_hz >= 1000.0 and rate_hz != NS_PER_S:
+                kw["aggregation_policy"] = "minmax"
+            if last in _STEP:
+                kw["interpolation_mode"] = "stepafter"
+            style = rr.SeriesLines(names=label, colors=[colour], widths=[1.0], **kw)
+        self.rec.log(entity, style, static=True)
+        return s
+
+    def _add(self, s: _Series, idx: np.ndarray, val: np.ndarray) -> None:
+        s.add(idx, val)
+        self._pending += len(idx)
+
+    # -- the sink protocol --------------------------------------------------------------
+
+    def write(self, item: Chunk | EventChunk) -> None:
+        if self._origin_ns is None:
+            self._origin_ns = item.origin_ns
+            if item.origin_ns > 0:
+                self.rec.send_recording_start_time_nanos(int(item.origin_ns))
+        if isinstance(item, EventChunk):
+            self._write_events(item)
+        elif len(item):
+            s = self._series(item.signal, item.rate_hz)
+            idx = np.arange(item.start, item.stop, dtype=np.int64)
+            self._add(s, idx, item.samples.astype(np.float64, copy=False))
+            end = indices_to_ns(0, np.array([item.stop], np.int64), item.rate_hz)[0]
+            self._head_ns = max(self._head_ns, int(end))
+        self._maybe_flush()
+
+    def _write_events(self, ev: EventChunk) -> None:
+        if not len(ev):
+            return
+        t = (ev.t_ns - ev.origin_ns).astype(np.int64)
+        f = ev.fields
+        for name in EVENT_VALUES:
+            if name in f:
+                s = self._series(f"{ev.signal}/{name}", float(NS_PER_S), points=True)
+                self._add(s, t, np.asarray(f[name], np.float64))
+        base = ev.signal[: -len("/passages")] if ev.signal.endswith("/passages") else ev.signal
+        if "blade" in f and "clearance_mm" in f:
+            blade = np.asarray(f["blade"], np.int64)
+            mm = np.asarray(f["clearance_mm"], np.float64)
+            blades = self._blade_count(base, blade)
+            width = max(2, len(str(blades - 1)))
+            for b in np.unique(blade[blade >= 0]):
+                m = blade == b
+                s = self._series(f"{base}/clearance/blade_{int(b):0{width}d}", float(NS_PER_S),
+                                 colour=_blade_colour(int(b), blades))
+                self._add(s, t[m], mm[m])
+            if "revolution" in f:
+                mp = self.maps.get(base)
+                if mp is None:
+                    mp = self.maps[base] = _ClearanceMap(blades, self.map_revolutions)
+                    self.entities.add(f"{base}/clearance_map")
+                mp.add(t, blade, np.asarray(f["revolution"], np.int64), mm)
+        self._head_ns = max(self._head_ns, int(t.max()))
+
+    def _blade_count(self, base: str, blade: np.ndarray) -> int:
+        name = base.rsplit("/", 1)[-1]
+        if self.rig is not None:
+            for p in self.rig.probes:
+                if p.name == name:
+                    return p.blades
+        mp = self.maps.get(base)
+        return max(int(blade.max()) + 1 if len(blade) else 1, mp.blades if mp else 1)
+
+    def _maybe_flush(self) -> None:
+        if (self._head_ns - self._flushed_ns >= self.batch_ns or self._pending >= self.max_pending
+                or (self.live and time.monotonic() - self._wall >= self.live_flush_s)):
+            self.flush()
+
+    def flush(self, *, final: bool = False) -> None:
+        """Send what is buffered (holding back buckets that may still grow unless ``final``)."""
+        rr = self.rr
+        torque_lo = torque_hi = None
+        for s in self.series.values():
+            idx, val = s.take(final)
+            if not len(idx):
+                continue
+            ns = indices_to_ns(0, idx, s.rate_hz)
+            self.rec.send_columns(s.entity, indexes=[rr.TimeColumn(TIMELINE, duration=ns.view("timedelta64[ns]"))],
+                                  columns=rr.Scalars.columns(scalars=val))
+            s.sent += len(idx)
+            if s.entity.startswith("/torque/"):
+                torque_lo = int(ns[0]) if torque_lo is None else min(torque_lo, int(ns[0]))
+                torque_hi = int(ns[-1]) if torque_hi is None else max(torque_hi, int(ns[-1]))
+        if torque_lo is not None and self.rig is not None and self.rig.torque is not None:
+            self._search_range(torque_lo, torque_hi)
+        for base, mp in self.maps.items():
+            if mp.dirty:
+                self.rec.set_time(TIMELINE, duration=np.timedelta64(mp.t_ns, "ns"))
+                self.rec.log(f"{base}/clearance_map",
+                             rr.Tensor(mp.data.copy(), dim_names=["blade", "revolution"]))
+                self.rec.reset_time()
+                mp.dirty = False
+        self._pending = sum(s.count for s in self.series.values())
+        self._flushed_ns, self._wall = self._head_ns, time.monotonic()
+        if self.live:
+            self._send_blueprint()
+
+    def _search_range(self, lo: int, hi: int) -> None:
+        """The tracker's search range as two flat lines over the span just sent."""
+        tr = self.rig.torque.tracker
+        ns = np.array([lo, hi], np.int64).view("timedelta64[ns]")
+        for name, f in (("f_min", tr.f_min_hz), ("f_max", tr.f_max_hz)):
+            entity = f"/torque/tracker/search_range/{name}"
+            if entity not in self.entities:
+                self.entities.add(entity)
+                self.rec.log(entity, self.rr.SeriesLines(names=f"search {name[2:]}", colors=[_PALETTE[name]],
+                                                         widths=[1.0]), static=True)
+            self.rec.send_columns(entity, indexes=[self.rr.TimeColumn(TIMELINE, duration=ns)],
+                                  columns=self.rr.Scalars.columns(scalars=[f, f]))
+
+    def _send_blueprint(self) -> None:
+        if not self.blueprint or not self.entities:
+            return
+        tabs = dashboards(self.entities, self.rig)
+        if tabs != self._tabs:
+            self._tabs = tabs
+            self.rec.send_blueprint(to_blueprint(tabs), make_active=True, make_default=True)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.flush(final=True)
+        self._send_blueprint()
+        self.rec.flush(timeout_sec=60.0)
+        self.rec.disconnect()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+# -- where the recording goes -----------------------------------------------------------
+
+
+@dataclass
+class RerunTargets:
+    """Where to send the log: any combination of a file, a viewer, a server and a spawned viewer."""
+
+    save: Path | None = None
+    connect: str | None = None
+    serve: bool = False
+    bind: str = "127.0.0.1"
+    grpc_port: int = 9876
+    web_port: int = 9090
+    spawn: bool = False
+
+    @property
+    def any(self) -> bool:
+        return bool(self.save or self.connect or self.serve or self.spawn)
+
+    @property
+    def live(self) -> bool:
+        return bool(self.connect or self.serve or self.spawn)
+
+
+def _host_port(url: str) -> tuple[str, int]:
+    u = urlparse(url)
+    if u.scheme not in ("rerun", "rerun+http", "rerun+https") or u.path.rstrip("/") != "/proxy":
+        raise UserError(f"{url}: a rerun viewer URL looks like rerun+http://127.0.0.1:9876/proxy")
+    return u.hostname or "127.0.0.1", u.port or (443 if u.scheme == "rerun+https" else 9876)
+
+
+def _reachable(host: str, port: int, timeout: float = 2.0) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+def rerun_cli() -> list[str]:
+    """The rerun command line tool that ships with the SDK."""
+    exe = Path(sys.executable).with_name("rerun")
+    return [str(exe)] if exe.exists() else ([shutil.which("rerun")] if shutil.which("rerun")
+                                            else [sys.executable, "-m", "rerun_cli"])
+
+
+class ViewerServer:
+    """``rerun --serve-web``: a gRPC server and a web viewer bound to ``bind``, as a child process.
+
+    It outlives the replay, so a browser opened later still gets the whole recording; stop it
+    with :meth:`stop` (the command waits for Ctrl-C).
+    """
+
+    def __init__(self, bind: str = "127.0.0.1", grpc_port: int = 9876, web_port: int = 9090,
+                 memory_limit: str = "2GiB", timeout_s: float = 20.0):
+        for port in (grpc_port, web_port):
+            if _reachable("127.0.0.1" if bind in ("0.0.0.0", "::") else bind, port, 0.5):
+                raise UserError(f"port {port} on {bind} is already in use (choose --rerun-port / --rerun-web-port)")
+        self.host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
+        self.grpc_port, self.web_port = grpc_port, web_port
+        self.proc = subprocess.Popen(
+            [*rerun_cli(), "--serve-web", "--bind", bind, "--port", str(grpc_port),
+             "--web-viewer-port", str(web_port), "--server-memory-limit", memory_limit],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + timeout_s
+        while not (_reachable(self.host, grpc_port, 0.2) and _reachable(self.host, web_port, 0.2)):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                err = self.proc.communicate(timeout=5)[1] if self.proc.poll() is not None else ""
+                self.stop()
+                raise UserError(f"rerun --serve-web did not start: {err.strip().splitlines()[-1:] or 'timeout'}")
+            time.sleep(0.1)
+
+    @property
+    def grpc_url(self) -> str:
+        return f"rerun+http://{self.host}:{self.grpc_port}/proxy"
+
+    @property
+    def web_url(self) -> str:
+        return f"http://{self.host}:{self.web_port}/?url={quote(self.grpc_url, safe='')}"
+
+    def wait(self) -> None:
+        """Block until the server exits or Ctrl-C."""
+        try:
+            self.proc.wait()
+        except KeyboardInterrupt:
+            pass
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+def has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def open_recording(targets: RerunTargets, *, recording_id: str | None = None):
+    """A ``RecordingStream`` logging to ``targets``, and the :class:`ViewerServer` if one was started."""
+    import rerun as rr
+    if targets.spawn and not has_display():
+        raise UserError("--rerun-spawn needs a display, but neither DISPLAY nor WAYLAND_DISPLAY is set; "
+                        "use --rerun FILE.rrd, --rerun-serve or --rerun-connect URL instead")
+    sinks, server = [], None
+    if targets.connect:
+        host, port = _host_port(targets.connect)
+        if not _reachable(host, port):
+            raise UserError(f"no rerun viewer listens at {targets.connect} (start one with `rerun`)")
+        sinks.append(rr.GrpcSink(targets.connect))
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    if targets.spawn:
+        port = targets.grpc_port + 1 if targets.serve else targets.grpc_port
+        rr.spawn(port=port, connect=False, recording=rec)
+        sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
+    if targets.serve:
+        server = ViewerServer(targets.bind, targets.grpc_port, targets.web_port)
+        sinks.append(rr.GrpcSink(server.grpc_url))
+    if targets.save:
+        sinks.append(rr.FileSink(str(targets.save)))
+    rec.set_sinks(*sinks)
+    return rec, server
+
+
+__all__ = ["DEFAULT_BUDGET", "RerunSink", "RerunTargets", "ViewerServer", "has_display",
+           "minmax_select", "open_recording", "rerun_cli"]
