@@ -14,11 +14,12 @@ from pipeline import EventChunk, concat
 from pipeline.cli import main
 from pipeline.mcap_sink import McapSink
 from pipeline.mcap_source import McapSource
-from pipeline.regress import expected_path, find_recordings, summarize_all
+from pipeline.regress import expected_path, summarize_all
 from pipeline.rig import parse_rig
 
 ROOT = Path(__file__).resolve().parents[1]
-RECORDINGS = find_recordings([ROOT / "recordings"]) if any((ROOT / "recordings").rglob("*.mcap")) else []
+RECORDINGS = sorted(p for p in (ROOT / "recordings").rglob("*.mcap")
+                    if not p.name.endswith(".results.mcap"))
 
 
 def test_every_shipped_recording_has_expectations():
