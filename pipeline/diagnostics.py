@@ -119,6 +119,11 @@ class Coalescer:
             self._emit(key, cur)
         self._open[key] = [t_ns, t_ns + duration_ns, 1, samples, describe]
 
+    def expire(self, now_ns: int) -> None:
+        """Report the open problems that ended more than ``merge_ns`` before ``now_ns``."""
+        for key in [k for k, cur in self._open.items() if cur[1] + self.merge_ns < now_ns]:
+            self._emit(key, self._open.pop(key))
+
     def flush(self, topic: str | None = None) -> None:
         """Report the open problems (of ``topic`` only, if given), in time order."""
         keys = [k for k in self._open if topic is None or k[1] == topic]

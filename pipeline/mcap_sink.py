@@ -1,13 +1,18 @@
 """MCAP sink: every signal it is given, written per the recording contract.
 
 Samples are buffered per topic and written as ``SampleChunk`` messages of at least a few thousand
-samples (at most ``max_samples``, and at most ``max_span_s`` of recording time, so that a replay
-killed at any moment leaves a file readable up to the last second or so). The rig and the command
-line travel in the file: the rig as the ``rig.toml`` attachment, the command as metadata.
+samples (at most ``max_samples``, and at most ``max_span_s`` of recording time). Messages end on
+whole seconds of the signal's grid, and each time the recording time written passes a whole
+second the MCAP chunk in progress is finished and the file flushed, so that a replay killed at
+any moment leaves a file readable (linearly, see :mod:`pipeline.mcap_scan`) up to the last
+second or so. Problems found in the recording go to ``/diagnostics`` as JSON messages
+(:mod:`pipeline.diagnostics`). The rig and the command line travel in the file: the rig as the
+``rig.toml`` attachment, the command as metadata.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,8 +21,9 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from . import __version__
-from .chunk import Chunk, EventChunk, index_to_ns
+from .chunk import NS_PER_S, Chunk, EventChunk, index_to_ns
 from .codec import encode_passages, encode_samples
+from .diagnostics import DIAGNOSTIC_SCHEMA, DIAGNOSTIC_SCHEMA_NAME, DIAGNOSTICS_TOPIC, Diagnostic
 from .mcap_source import RIG_ATTACHMENT
 from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK
 
@@ -35,6 +41,7 @@ class _Buffer:
     origin_ns: int = 0
     dtype: np.dtype | None = None
     sequence: int = 0
+    end_ns: int | None = None   # end of the last samples handed in
 
 
 class McapSink:
@@ -54,6 +61,9 @@ class McapSink:
             BLADE_PASSAGES: self._writer.register_schema(BLADE_PASSAGES, "protobuf", FILE_DESCRIPTOR_SET),
         }
         self._buffers: dict[str, _Buffer] = {}
+        self._diagnostics: int | None = None
+        self._synced_s: int | None = None   # whole seconds of recording on disk
+        self.written_ns: int | None = None  # latest recording time handed to the writer
         now = time.time_ns()
         meta = {"version": __version__}
         if command:
@@ -86,10 +96,43 @@ class McapSink:
         if not b.count:
             b.start, b.rate_hz, b.unit, b.origin_ns, b.dtype = (
                 item.start, item.rate_hz, item.unit, item.origin_ns, dtype)
-        b.parts.append(item.samples)
-        b.count += len(item)
-        if b.count >= min(self.max_samples, max(1.0, self.max_span_s * b.rate_hz)):
-            self._flush(b)
+        cap = min(self.max_samples, max(1, round(self.max_span_s * b.rate_hz)))
+        x, k = item.samples, item.start
+        while len(x):
+            if not b.count:
+                b.start = k
+            limit = min(b.start + cap, _second_end(b.start, b.rate_hz))
+            take = min(len(x), limit - k)
+            b.parts.append(x[:take])
+            b.count += take
+            x, k = x[take:], k + take
+            if k >= limit:
+                self._flush(b)
+        b.end_ns = index_to_ns(item.origin_ns, item.stop, item.rate_hz)
+        self._sync(b.end_ns, item.origin_ns)
+
+    def complete_ns(self) -> int | None:
+        """Recording time up to which every sample topic written so far is complete."""
+        ends = [b.end_ns for b in self._buffers.values() if b.end_ns is not None]
+        return min(ends) if ends else self.written_ns
+
+    def _sync(self, t_ns: int, origin_ns: int) -> None:
+        """Put everything on disk each time the recording time written passes a whole second."""
+        self.written_ns = t_ns if self.written_ns is None else max(self.written_ns, t_ns)
+        s = (t_ns - origin_ns) // NS_PER_S
+        if self._synced_s is None:
+            self._synced_s = s
+        elif s > self._synced_s:
+            self._synced_s = s
+            self._writer.flush()
+
+    def write_diagnostic(self, d: Diagnostic, origin_ns: int | None) -> None:
+        """One problem as a JSON message on ``/diagnostics`` (log time = the problem's start)."""
+        if self._diagnostics is None:
+            sid = self._writer.register_schema(DIAGNOSTIC_SCHEMA_NAME, "jsonschema", DIAGNOSTIC_SCHEMA)
+            self._diagnostics = self._writer.register_channel(DIAGNOSTICS_TOPIC, "json", sid)
+        t = max(0, d.t_ns)
+        self._writer.add_message(self._diagnostics, t, d.to_json(origin_ns), t)
 
     def _flush(self, b: _Buffer) -> None:
         if not b.count:
@@ -111,6 +154,7 @@ class McapSink:
         t0 = int(cols["t_ns"][0])
         self._writer.add_message(b.channel_id, t0, encode_passages(cols), t0, b.sequence)
         b.sequence += 1
+        self._sync(int(cols["t_ns"][-1]), ev.origin_ns)
 
     def close(self) -> None:
         if self._closed:
@@ -126,3 +170,11 @@ class McapSink:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _second_end(index: int, rate_hz: float) -> int:
+    """The first sample index after ``index`` that starts a whole second of the grid."""
+    if float(rate_hz).is_integer():
+        r = int(rate_hz)
+        return (index // r + 1) * r
+    return max(index + 1, math.ceil((math.floor(index / rate_hz) + 1) * rate_hz))

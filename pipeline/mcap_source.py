@@ -242,6 +242,8 @@ class McapSource:
                 topic = ch[0]
                 if topic not in wanted:
                     continue
+                if m.log_time > self.position_ns + self._coalesce.merge_ns:
+                    self._coalesce.expire(m.log_time - MAX_MESSAGE_SPAN_NS)
                 self.position_ns = max(self.position_ns, m.log_time)
                 name = scan.schemas.get(ch[1], "")
                 if name == SAMPLE_CHUNK:

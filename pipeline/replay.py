@@ -16,7 +16,9 @@ from .chains import build_stages
 from .errors import UserError
 from .graph import Pipeline, Sink
 from .mcap_sink import McapSink
-from .mcap_source import McapSource
+from .chunk import NS_PER_S
+from .mcap_source import McapSource, RecordingError
+from .reliability import Problems, ReplayInterrupted, StopOnInterrupt, checked_topics, trusted_stages
 from .progress import Progress
 from .rig import Rig, load_rig, parse_rig
 
@@ -66,32 +68,49 @@ def replay(recording: str | Path, *, rig: Rig | str | Path | None = None,
            compression: str = "lz4") -> ReplayStats:
     """Replay ``recording`` through its chains; write results to ``out`` and ``sinks``."""
     probe = McapSource(recording)
+    if probe.origin_ns is None:
+        raise RecordingError(f"{recording}: no message could be read")
     if not isinstance(rig, Rig):
         rig = recording_rig(probe, rig)
-    stages = build_stages(rig)
+    problems = Problems(probe.origin_ns)
+    stages = trusted_stages(build_stages(rig), probe, problems)
     all_sinks: list[Sink] = []
+    mcap_sink = None
     if out is not None:
-        all_sinks.append(McapSink(out, rig_text=rig.text, command=command, source=str(recording),
-                                  compression=compression))
+        mcap_sink = McapSink(out, rig_text=rig.text, command=command, source=str(recording),
+                             compression=compression)
+        all_sinks.append(mcap_sink)
+        problems.sinks.append(mcap_sink)
     all_sinks += list(sinks)
+    problems.sinks += [s for s in sinks if hasattr(s, "write_diagnostic")]
     if topics:
         all_sinks = [TopicFilter(s, topics) for s in all_sinks]
     pipe = Pipeline(stages, all_sinks)
     source = McapSource(recording, topics=pipe.source_signals, start_s=start_s, end_s=end_s,
-                        chunk_ms=chunk_ms)
+                        chunk_ms=chunk_ms, on_problem=problems.report,
+                        quality=checked_topics(rig, pipe.source_signals))
     lo = start_s or 0.0
     hi = probe.duration_s if end_s is None else min(end_s, probe.duration_s)
     progress = Progress(f"replay {Path(recording).name}", max(0.0, hi - lo), quiet=quiet)
     t0 = time.perf_counter()
     n_in = 0
-    try:
-        for item in source:
-            n_in += len(item)
-            pipe.push(item, to_sinks=raw)
-            progress.update(source.progress())
-        pipe.finish()
-    finally:
-        for s in all_sinks:
-            s.close()
+    for d in problems.early:
+        problems.report(d)
+    with StopOnInterrupt() as stop:
+        try:
+            for item in source:
+                n_in += len(item)
+                pipe.push(item, to_sinks=raw)
+                progress.update(source.progress())
+                if stop.requested:
+                    break
+            else:
+                pipe.finish()
+        finally:
+            for s in all_sinks:
+                s.close()
+    if stop.requested:
+        done = mcap_sink.complete_ns() if mcap_sink is not None else source.position_ns
+        raise ReplayInterrupted((done - probe.origin_ns) / NS_PER_S if done is not None else 0.0)
     progress.done()
     return ReplayStats(max(0.0, hi - lo), time.perf_counter() - t0, n_in)

@@ -36,10 +36,17 @@ def run(args) -> int:
     if not args.recording.exists():
         raise UserError(f"{args.recording}: no such file")
     out = args.out or Path(args.recording.stem + ".results.mcap")
-    stats = replay(args.recording, rig=args.rig, out=out, start_s=args.start, end_s=args.end,
-                   chunk_ms=args.chunk_ms, raw=args.raw, topics=args.topics,
-                   command=shlex.join(["rotorscope", *sys.argv[1:]]), quiet=args.quiet,
-                   compression=args.compression)
+    from ..reliability import ReplayInterrupted
+
+    try:
+        stats = replay(args.recording, rig=args.rig, out=out, start_s=args.start, end_s=args.end,
+                       chunk_ms=args.chunk_ms, raw=args.raw, topics=args.topics,
+                       command=shlex.join(["rotorscope", *sys.argv[1:]]), quiet=args.quiet,
+                       compression=args.compression)
+    except ReplayInterrupted as e:
+        print(f"rotorscope: interrupted: {out} is finished and complete up to {e.complete_s:.3f} s "
+              "of recording", file=sys.stderr)
+        return 130
     if not args.quiet:
         print(f"{out}: {stats.recording_s:.2f} s of recording in {stats.wall_s:.2f} s "
               f"({stats.realtime_factor:.1f}x real time)", file=sys.stderr)
