@@ -1,0 +1,16 @@
+"""Bits of ``/torque/valid`` (int32 at the output rate); 0 means every output is trustworthy.
+
+A quantity is NaN whenever a bit it depends on is set: speed on NO_CARRIER, BAD_SAMPLES and
+ACQUIRING; twist additionally on SPEED_LOW and TWIST_RANGE; frequency and stiffness on
+NOT_LOCKED; torque on all of them.
+"""
+
+NO_CARRIER = 1     # a carrier amplitude below the minimum, or no tooth for too long
+SPEED_LOW = 2      # shaft speed below [torque] speed_min_rpm
+NOT_LOCKED = 4     # neither search-tracking system (eq. 18-20) is locked
+BAD_SAMPLES = 8    # NaN/Inf in an input since the last acquisition (filters settling)
+TWIST_RANGE = 16   # |ψ − ψ0| > π: the twist left the unambiguous range of one tooth pitch
+ACQUIRING = 32     # start-up or re-acquisition (after a gap or a lost tooth): < one revolution
+
+PHASE_BITS_FOR_SPEED = NO_CARRIER | BAD_SAMPLES | ACQUIRING
+PHASE_BITS_FOR_TWIST = PHASE_BITS_FOR_SPEED | SPEED_LOW | TWIST_RANGE

@@ -1,0 +1,172 @@
+"""Search-tracking system for the torsional frequency ω̃ (seed 000, eq. 18-20, fig. 3).
+
+Three resonant filters (eq. 18) centred at Ω = ν−Δ, ν, ν+Δ. Each is the pole pair of
+x'' + k_Φ·x' + Ω²·x = k_Φ·u discretised impulse-invariantly and kept as its positive-frequency
+pole: z ← r·e^{iΩT}·z + (1−r)·u with r = e^{−k_Φ·T/2}, so that 2|z| is the filter's envelope x̄
+(unit gain at resonance). On a fixed grid of samples (every ``step`` samples of the global index)
+the centre moves by eq. 20 with the envelope difference of eq. 19 normalised by the envelope sum,
+ν ← ν + a·Δ·(x̄3 − x̄1)/(x̄3 + x̄1), which makes the step independent of the vibration amplitude
+(that varies by up to 90 %), and ν is clamped to [f_min, f_max]. Δ and k_Φ are fixed fractions of ν.
+
+Lock (the paper's |u − x2'| ≤ ε, normalised): the middle filter holds a large share of the input
+power (x̄2² ≥ ``power_share``·2·mean(u²)), its envelope is the largest of the three, the smoothed
+|normalised step| is small, and ν is not at a clamp.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from pipeline import Chunk, Stage
+from pipeline.errors import UserError
+
+from .grid import grid_range
+
+NU, MSU, EMA_R, SETTLE, P1, P2, P3 = range(7)  # scalar state; z (3 complex) is a (3, 2) array
+
+
+@njit(cache=True)
+def _centre_step(p1, p2, p3):
+    """Step of ν in units of Δ from the three smoothed envelope powers, and whether centred.
+
+    The powers sample a resonance line through the filters: for a Lorentzian line 1/P is a
+    parabola in Ω, whose vertex is the line's centre. The step is that vertex's offset (a
+    Newton step on the envelope difference of eq. 19, whose curvature normalises away the
+    vibration amplitude), limited to ±1; if the middle filter is not the peak, one full Δ
+    towards the larger outer envelope (the search of fig. 4).
+    """
+    y1, y2, y3 = 1.0 / p1, 1.0 / p2, 1.0 / p3
+    curv = y1 - 2.0 * y2 + y3
+    if curv > 0.0:
+        v = 0.5 * (y1 - y3) / curv
+        if -1.0 <= v <= 1.0:
+            return v, True
+    return (1.0 if p3 > p1 else -1.0), False
+
+
+@njit(cache=True)
+def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_rel, bw_rel, gain,
+                   search_gain, r_lock, power_share, ema_step, ema_power, ema_env, settle_n):
+    """Run the three filters over ``u`` (from index ``start``); update ν on the step grid.
+
+    Returns, on the output grid (``index % out_period == 0``): the envelopes x̄1, x̄2, x̄3, ν (Hz)
+    and the lock indicator (0/1).
+    """
+    first = -(-start // out_period)
+    n_out = -(-(start + len(u)) // out_period) - first
+    env = np.empty((3, n_out), dtype=np.float32)
+    nu_out = np.empty(n_out)
+    lock_out = np.empty(n_out, dtype=np.int32)
+    pr = np.empty(3)
+    pi_ = np.empty(3)
+    g = np.empty(3)
+    e = np.empty(3)
+    nu = st[NU]
+    for q in range(3):
+        om = nu * (1.0 + (q - 1) * delta_rel)
+        r = math.exp(-math.pi * bw_rel * om * dt)
+        pr[q] = r * math.cos(2.0 * math.pi * om * dt)
+        pi_[q] = r * math.sin(2.0 * math.pi * om * dt)
+        g[q] = 1.0 - r
+    for k in range(len(u)):
+        i = start + k
+        x = u[k]
+        if not np.isfinite(x):
+            z[:, :] = 0.0
+            st[MSU] = 0.0
+            st[P1:P3 + 1] = 0.0
+            st[EMA_R] = 1.0
+            st[SETTLE] = settle_n
+        else:
+            for q in range(3):
+                re = pr[q] * z[q, 0] - pi_[q] * z[q, 1] + g[q] * x
+                im = pr[q] * z[q, 1] + pi_[q] * z[q, 0]
+                z[q, 0] = re
+                z[q, 1] = im
+            st[MSU] += ema_power * (x * x - st[MSU])
+            for q in range(3):
+                st[P1 + q] += ema_env * (4.0 * (z[q, 0] * z[q, 0] + z[q, 1] * z[q, 1]) - st[P1 + q])
+            if st[SETTLE] > 0:
+                st[SETTLE] -= 1
+        for q in range(3):
+            e[q] = math.sqrt(st[P1 + q])
+        if i % step == 0 and st[SETTLE] == 0 and st[P1] > 0.0 and st[P2] > 0.0 and st[P3] > 0.0:
+            move, centred = _centre_step(st[P1], st[P2], st[P3])
+            st[EMA_R] += ema_step * ((0.0 if centred else 1.0) - st[EMA_R])
+            a = gain if centred else search_gain
+            nu = min(max(nu + a * delta_rel * nu * move, f_min), f_max)  # eq. 20 and the clamp
+            st[NU] = nu
+            for q in range(3):
+                om = nu * (1.0 + (q - 1) * delta_rel)
+                r = math.exp(-math.pi * bw_rel * om * dt)
+                pr[q] = r * math.cos(2.0 * math.pi * om * dt)
+                pi_[q] = r * math.sin(2.0 * math.pi * om * dt)
+                g[q] = 1.0 - r
+        if i % out_period == 0:
+            m = i // out_period - first
+            for q in range(3):
+                env[q, m] = e[q]
+            nu_out[m] = nu
+            locked = (st[SETTLE] == 0 and st[EMA_R] < r_lock and e[1] >= e[0] and e[1] >= e[2]
+                      and e[1] * e[1] >= power_share * 2.0 * st[MSU]
+                      and f_min < nu < f_max)
+            lock_out[m] = 1 if locked else 0
+    return env, nu_out, lock_out
+
+
+class FrequencyTracker(Stage):
+    """vibration component -> envelopes, ν (Hz) and lock of one sensor, at the output rate."""
+
+    def __init__(self, vibration: str, prefix: str, *, f_min_hz: float, f_max_hz: float,
+                 f_init_hz: float, output_rate_hz: float, delta_rel: float = 0.05,
+                 bandwidth_rel: float = 0.05, gain: float = 0.02, search_gain: float = 0.1,
+                 step_s: float = 0.005, envelope_s: float = 0.06, lock_step: float = 0.2,
+                 power_share: float = 0.25):
+        self.inputs = (vibration,)
+        self.outputs = tuple(f"{prefix}/{n}" for n in ("env_low", "env_mid", "env_high", "nu", "lock"))
+        self.f_min, self.f_max, self.out_rate = f_min_hz, f_max_hz, output_rate_hz
+        self.delta_rel, self.bw_rel, self.gain, self.step_s = delta_rel, bandwidth_rel, gain, step_s
+        self.search_gain, self.envelope_s = search_gain, envelope_s
+        self.r_lock, self.power_share = lock_step, power_share
+        self.st = np.array([f_init_hz, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+        self.z = np.zeros((3, 2))
+        self.rate = None
+        self.next_start = None
+
+    def _setup(self, fs: float) -> None:
+        self.rate = fs
+        p = fs / self.out_rate
+        if not float(p).is_integer():
+            raise UserError(f"tracker: output rate {self.out_rate} Hz does not divide {fs} Hz")
+        self.out_period = int(p)
+        self.step = max(1, round(self.step_s * fs))
+        self.ema_step = 1.0 - math.exp(-self.step_s / 0.05)  # |step| smoothed over 50 ms
+        tau = 1.0 / (math.pi * self.bw_rel * self.st[NU])  # the filters' time constant
+        self.ema_power = 1.0 - math.exp(-1.0 / (tau * fs))
+        self.ema_env = 1.0 - math.exp(-1.0 / (self.envelope_s * fs))
+        self.settle_n = int(math.ceil(2 * tau * fs))
+        self.st[SETTLE] = self.settle_n
+
+    def process(self, chunk: Chunk) -> list[Chunk]:
+        if self.rate is None:
+            self._setup(chunk.rate_hz)
+        if len(chunk) and self.next_start is not None and chunk.start != self.next_start:
+            self.z[:] = 0.0  # a gap: keep ν, restart the filters and the lock evidence
+            self.st[MSU], self.st[EMA_R], self.st[SETTLE] = 0.0, 1.0, self.settle_n
+            self.st[P1:P3 + 1] = 0.0
+        if len(chunk):
+            self.next_start = chunk.stop
+        env, nu, lock = tracker_kernel(
+            chunk.samples.astype(np.float64), chunk.start, self.step, self.out_period, self.st,
+            self.z, 1.0 / self.rate, self.f_min, self.f_max, self.delta_rel, self.bw_rel,
+            self.gain, self.search_gain, self.r_lock, self.power_share, self.ema_step,
+            self.ema_power, self.ema_env, self.settle_n)
+        first, _ = grid_range(chunk.start, chunk.stop, self.out_period)
+        r = self.rate / self.out_period
+        units = ("V", "V", "V", "Hz", "")
+        data = (env[0], env[1], env[2], nu, lock)
+        return [chunk.derive(x, signal=name, start=first, rate_hz=r, unit=u)
+                for name, x, u in zip(self.outputs, data, units)]
