@@ -21,7 +21,7 @@ from typing import Iterable
 
 from .diagnostics import Diagnostic
 from .errors import UserError
-from .mcap_source import McapSource
+from .mcap_source import McapSource, RecordingError
 from .rig import Rig
 from .stage import Stage
 
@@ -100,6 +100,23 @@ def trusted_stages(stages: list[Stage], source: McapSource, problems: Problems) 
     return keep
 
 
+def check_rig_topics(rig: Rig, source: McapSource) -> None:
+    """Every channel the rig names must be in the recording (a clear error before any work)."""
+    named = []
+    if rig.torque is not None:
+        named += [("torque.tach_gearbox", rig.torque.tach_gearbox),
+                  ("torque.tach_turbine", rig.torque.tach_turbine)]
+    for p in rig.probes:
+        named.append((f"probe {p.name} topic", p.topic))
+        if p.opr_topic:
+            named.append((f"probe {p.name} opr_topic", p.opr_topic))
+    missing = [f"{t} ({key})" for key, t in named if t not in source.available]
+    if missing:
+        have = ", ".join(sorted(source.available)) or "none"
+        raise RecordingError(f"{source.path}: no channel {', '.join(missing)} named by the rig "
+                             f"(it has: {have})")
+
+
 def checked_topics(rig: Rig, source_signals: Iterable[str]) -> list[str]:
     """The recording channels that get the sample-quality checks: tachometers and probe codes."""
     analog = set()
@@ -131,5 +148,6 @@ class StopOnInterrupt:
             signal.signal(signal.SIGINT, self._previous)
 
 
-__all__ = ["Problems", "ReplayInterrupted", "StopOnInterrupt", "chains_of", "checked_topics",
+__all__ = ["Problems", "ReplayInterrupted", "StopOnInterrupt", "chains_of", "check_rig_topics",
+           "checked_topics",
            "trusted_stages"]

@@ -14,11 +14,13 @@ from typing import Iterable
 
 from .chains import build_stages
 from .errors import UserError
+from .follow import FollowSource, paced
 from .graph import Pipeline, Sink
 from .mcap_sink import McapSink
 from .chunk import NS_PER_S
 from .mcap_source import McapSource, RecordingError
-from .reliability import Problems, ReplayInterrupted, StopOnInterrupt, checked_topics, trusted_stages
+from .reliability import (Problems, ReplayInterrupted, StopOnInterrupt, check_rig_topics, checked_topics,
+                          trusted_stages)
 from .progress import Progress
 from .rig import Rig, load_rig, parse_rig
 
@@ -65,13 +67,22 @@ def replay(recording: str | Path, *, rig: Rig | str | Path | None = None,
            out: str | Path | None = None, sinks: Iterable[Sink] = (), start_s: float | None = None,
            end_s: float | None = None, chunk_ms: float | None = 100.0, raw: bool = False,
            topics: Iterable[str] | None = None, command: str | None = None, quiet: bool = True,
-           compression: str = "lz4") -> ReplayStats:
-    """Replay ``recording`` through its chains; write results to ``out`` and ``sinks``."""
+           compression: str = "lz4", raw_sinks: Iterable[Sink] = (), realtime: bool = False,
+           follow: bool = False, follow_timeout_s: float = 10.0) -> ReplayStats:
+    """Replay ``recording`` through its chains; write results to ``out`` and ``sinks``.
+
+    ``raw_sinks`` also receive the raw input signals (the rerun sink); ``realtime`` paces the
+    replay at recording speed; ``follow`` reads a recording that is still being written
+    (:class:`pipeline.follow.FollowSource`, until its footer or ``follow_timeout_s`` idle).
+    """
+    if follow and (start_s is not None or end_s is not None):
+        raise UserError("a followed recording is read whole: no --start/--end with --follow")
     probe = McapSource(recording)
     if probe.origin_ns is None:
         raise RecordingError(f"{recording}: no message could be read")
     if not isinstance(rig, Rig):
         rig = recording_rig(probe, rig)
+    check_rig_topics(rig, probe)
     problems = Problems(probe.origin_ns)
     stages = trusted_stages(build_stages(rig), probe, problems)
     all_sinks: list[Sink] = []
@@ -83,12 +94,19 @@ def replay(recording: str | Path, *, rig: Rig | str | Path | None = None,
         problems.sinks.append(mcap_sink)
     all_sinks += list(sinks)
     problems.sinks += [s for s in sinks if hasattr(s, "write_diagnostic")]
+    raw_sinks = list(raw_sinks)
     if topics:
         all_sinks = [TopicFilter(s, topics) for s in all_sinks]
-    pipe = Pipeline(stages, all_sinks)
-    source = McapSource(recording, topics=pipe.source_signals, start_s=start_s, end_s=end_s,
-                        chunk_ms=chunk_ms, on_problem=problems.report,
-                        quality=checked_topics(rig, pipe.source_signals))
+        raw_sinks = [TopicFilter(s, topics) for s in raw_sinks]
+    pipe = Pipeline(stages, all_sinks + raw_sinks)
+    if follow:
+        source = FollowSource(recording, topics=pipe.source_signals, chunk_ms=chunk_ms,
+                              on_problem=problems.report, timeout_s=follow_timeout_s,
+                              quality=checked_topics(rig, pipe.source_signals))
+    else:
+        source = McapSource(recording, topics=pipe.source_signals, start_s=start_s, end_s=end_s,
+                            chunk_ms=chunk_ms, on_problem=problems.report,
+                            quality=checked_topics(rig, pipe.source_signals))
     lo = start_s or 0.0
     hi = probe.duration_s if end_s is None else min(end_s, probe.duration_s)
     progress = Progress(f"replay {Path(recording).name}", max(0.0, hi - lo), quiet=quiet)
@@ -98,19 +116,24 @@ def replay(recording: str | Path, *, rig: Rig | str | Path | None = None,
         problems.report(d)
     with StopOnInterrupt() as stop:
         try:
-            for item in source:
+            for item in paced(source) if realtime else source:
                 n_in += len(item)
                 pipe.push(item, to_sinks=raw)
+                if not raw:
+                    for s in raw_sinks:
+                        s.write(item)
                 progress.update(source.progress())
                 if stop.requested:
                     break
             else:
                 pipe.finish()
         finally:
-            for s in all_sinks:
+            for s in pipe.sinks:
                 s.close()
     if stop.requested:
         done = mcap_sink.complete_ns() if mcap_sink is not None else source.position_ns
         raise ReplayInterrupted((done - probe.origin_ns) / NS_PER_S if done is not None else 0.0)
     progress.done()
+    if follow:
+        hi = source.duration_s
     return ReplayStats(max(0.0, hi - lo), time.perf_counter() - t0, n_in)

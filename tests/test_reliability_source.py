@@ -1,0 +1,167 @@
+"""Damaged recordings: the source delivers exactly the trusted data and reports each problem."""
+
+import numpy as np
+import pytest
+
+from _damage import chunks, data_end, write
+from pipeline.mcap_source import McapSource
+
+RATE = 1000.0
+N = 20_000          # 20 s per channel, messages of 500 samples (0.5 s), ~one message pair per chunk
+
+
+@pytest.fixture
+def rec(tmp_path):
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal(N)
+    data = write(tmp_path / "ok.mcap", {"/a": (RATE, x), "/b": (RATE, x.astype(np.float32))})
+    return tmp_path, x, data
+
+
+def read(path, **kw):
+    src = McapSource(path, chunk_ms=kw.pop("chunk_ms", 100), **kw)
+    got = {}
+    for c in src:
+        got.setdefault(c.signal, []).append(c)
+    return src, got
+
+
+def samples(cs):
+    return np.concatenate([c.samples for c in cs])
+
+
+def starts_at(cs, index):
+    """The chunk list resumes at ``index`` right after a jump (a gap), and abuts elsewhere."""
+    jumps = [b.start for a, b in zip(cs, cs[1:]) if b.start != a.stop]
+    return jumps
+
+
+def kinds(src):
+    return [(d.kind, d.topic, round(d.time_s(src.origin_ns), 6)) for d in src.diagnostics]
+
+
+def chunk_at(data, t_s):
+    """The chunk holding the messages that start at ``t_s`` (0.5 s per chunk)."""
+    return chunks(data)[int(t_s / 0.5)]
+
+
+def test_intact_recording_has_no_diagnostics(rec):
+    d, x, data = rec
+    src, got = read(d / "ok.mcap")
+    assert src.diagnostics == [] and np.array_equal(samples(got["/a"]), x)
+
+
+def test_truncated_inside_a_chunk(rec):
+    d, x, data = rec
+    a, b = chunk_at(data, 5.0)
+    (d / "t.mcap").write_bytes(data[:(a + b) // 2])
+    src, got = read(d / "t.mcap")
+    assert src.summary is None
+    assert kinds(src) == [("truncated", "", 5.0)]
+    assert np.array_equal(samples(got["/a"]), x[:5000])
+    assert np.array_equal(samples(got["/b"]), x[:5000].astype(np.float32))
+
+
+def test_unfinished_file_is_read_linearly_to_the_end(rec):
+    d, x, data = rec
+    (d / "u.mcap").write_bytes(data[:data_end(data)])
+    src, got = read(d / "u.mcap")
+    assert kinds(src) == [("unfinished", "", 19.5)]
+    assert np.array_equal(samples(got["/a"]), x)
+
+
+@pytest.mark.parametrize("indexed", [True, False])
+def test_corrupt_chunk_is_skipped_as_a_gap(rec, indexed):
+    d, x, data = rec
+    a, b = chunk_at(data, 2.0)
+    bad = bytearray(data)
+    bad[a + 60] ^= 0xFF            # inside the compressed data
+    bad = bytes(bad) if indexed else bytes(bad[:data_end(data)])
+    (d / "c.mcap").write_bytes(bad)
+    seen = []
+    src, got = read(d / "c.mcap", on_gap=lambda *g: seen.append(g))
+    k = kinds(src)
+    assert k[0] == ("corrupt", "", 2.0) and "chunk at byte" in src.diagnostics[0].detail
+    assert sorted(k[1:3]) == [("gap", "/a", 2.0), ("gap", "/b", 2.0)]
+    assert k[3:] == ([] if indexed else [("unfinished", "", 19.5)])
+    assert sorted(seen) == [("/a", 2000, 500), ("/b", 2000, 500)]
+    for topic in ("/a", "/b"):
+        cs = got[topic]
+        assert starts_at(cs, 2500) == [2500]
+        assert np.array_equal(samples(cs), np.r_[x[:2000], x[2500:]].astype(cs[0].samples.dtype))
+
+
+def test_garbage_over_a_record_header_resynchronises(rec):
+    d, x, data = rec
+    a, b = chunk_at(data, 2.0)
+    bad = bytearray(data[:data_end(data)])
+    bad[a:a + 9] = b"\xee" * 9
+    (d / "g.mcap").write_bytes(bytes(bad))
+    src, got = read(d / "g.mcap")
+    k = kinds(src)
+    assert k[0][0] == "corrupt" and "garbage bytes" in src.diagnostics[0].detail
+    assert ("gap", "/a", 2.0) in k and ("gap", "/b", 2.0) in k
+    assert np.array_equal(samples(got["/a"]), np.r_[x[:2000], x[2500:]])
+
+
+def test_duplicated_chunk_is_dropped(rec):
+    d, x, data = rec
+    a, b = chunk_at(data, 3.0)
+    dup = data[:b] + data[a:b] + data[b:data_end(data)]
+    (d / "d.mcap").write_bytes(dup)
+    src, got = read(d / "d.mcap")
+    assert kinds(src) == [("overlap", "", 3.0), ("unfinished", "", 19.5)]
+    assert "repeats the chunk" in src.diagnostics[0].detail
+    assert np.array_equal(samples(got["/a"]), x) and starts_at(got["/a"], 0) == []
+
+
+@pytest.mark.parametrize("indexed", [True, False])
+def test_out_of_order_chunks_come_out_in_time_order(tmp_path, rec, indexed):
+    d, x, data = rec
+    (a1, b1), (a2, b2) = chunk_at(data, 3.0), chunk_at(data, 3.5)
+    swapped = data[:a1] + data[a2:b2] + data[a1:b1] + data[b2:data_end(data)]
+    (d / "s.mcap").write_bytes(swapped)
+    src, got = read(d / "s.mcap")
+    assert kinds(src) == [("reordered", "", 3.0), ("unfinished", "", 19.5)]
+    assert np.array_equal(samples(got["/a"]), x) and np.array_equal(samples(got["/b"]),
+                                                                     x.astype(np.float32))
+
+
+def test_missing_messages_are_gaps_with_time_and_length(tmp_path):
+    from pipeline.testing import write_recording
+    x = np.arange(10_000, dtype=np.float64)
+    write_recording(tmp_path / "gap.mcap", {"/a": (1000.0, x, "V"), "/b": (1000.0, x, "V")},
+                    message_len=1000, drop={"/a": {3, 4}})
+    src, got = read(tmp_path / "gap.mcap")
+    (g,) = src.diagnostics
+    assert (g.kind, g.topic, g.time_s(src.origin_ns), g.samples, g.duration_ns) == \
+        ("gap", "/a", 3.0, 2000, 2_000_000_000)
+    assert starts_at(got["/a"], 5000) == [5000]
+
+
+def test_channel_that_stops_early(tmp_path):
+    x = np.random.default_rng(0).standard_normal(N)
+    write(tmp_path / "e.mcap", {"/a": (RATE, x), "/b": (RATE, x[:12_000])})
+    src, got = read(tmp_path / "e.mcap")
+    (e,) = src.diagnostics
+    assert (e.kind, e.topic, e.time_s(src.origin_ns)) == ("ended_early", "/b", 12.0)
+    assert "8.000000 s before" in e.detail
+    assert got["/b"][-1].stop == 12_000 and got["/a"][-1].stop == N
+
+
+def test_rate_change_mid_file_drops_those_messages(tmp_path):
+    x = np.random.default_rng(0).standard_normal(N)
+    # messages 10..13 of /a claim 2000 Hz (0.25 s each): they are dropped, the rest is a gap
+    write(tmp_path / "r.mcap", {"/a": (RATE, x), "/b": (RATE, x)},
+          rates={"/a": {10: 2000.0, 11: 2000.0, 12: 2000.0, 13: 2000.0}})
+    src, got = read(tmp_path / "r.mcap")
+    k = kinds(src)
+    # the 4 messages covered 1 s instead of 2, so /a also ends 1 s before /b
+    assert k == [("rate_change", "/a", 5.0), ("gap", "/a", 5.0), ("ended_early", "/a", 19.0)]
+    rc = src.diagnostics[0]
+    assert rc.samples == 2000 and "2000 Hz instead of 1000 Hz" in rc.detail
+    assert src.diagnostics[1].samples == 1000          # 5.0 .. 6.0 s on the 1000 Hz grid
+    cs = got["/a"]
+    assert starts_at(cs, 6000) == [6000]
+    assert np.array_equal(samples(cs), np.r_[x[:5000], x[7000:]])
+    assert np.array_equal(samples(got["/b"]), x)
