@@ -110,7 +110,8 @@ def clearance_tab(p: str, entities: set[str], rig: Rig | None) -> Tab | None:
           f"{c}/passages/code_gap", f"{c}/blade_extremes/**", f"{c}/gap_extremes/**"], "series"),
         ("ΔC (code)", [f"{c}/delta_code/**", f"{c}/passages/delta_code", f"{t}/passages/delta_code"],
          "series"),
-        ("Clearance per blade (mm)", [f"{c}/clearance/**", f"{t}/passages/clearance_mm"], "series"),
+        ("Clearance per blade (mm)", [f"{c}/clearance/**", f"{c}/passages/clearance_mm",
+                                      f"{t}/clearance/**", f"{t}/passages/clearance_mm"], "series"),
         ("Clearance map: blade × revolution (mm)", [f"{c}/clearance_map"], "tensor"),
         ("Sensor temperature a", [f"{c}/temperature"], "series"),
     ])

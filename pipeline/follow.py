@@ -61,7 +61,8 @@ class FollowSource(McapSource):
 
     def __init__(self, path: str | Path, topics=None, *, chunk_ms: float | None = None,
                  on_gap: Callable[[str, int, int], None] | None = None,
-                 on_problem: Callable[[Diagnostic], None] | None = None, timeout_s: float = 10.0,
+                 on_problem: Callable[[Diagnostic], None] | None = None,
+                 quality: bool | Iterable[str] = False, timeout_s: float = 10.0,
                  poll_s: float = 0.05, stop: Callable[[], bool] | None = None):
         # McapSource.__init__ reads a summary the growing file does not have yet: set up the
         # state its per-channel methods use here instead.
@@ -69,7 +70,7 @@ class FollowSource(McapSource):
         self.topics = None if topics is None else list(topics)
         self.start_s = self.end_s = None
         self.chunk_ms, self.on_gap, self.on_problem = chunk_ms, on_gap, on_problem
-        self.quality, self.quality_config = False, QualityConfig()
+        self.quality, self.quality_config = quality, QualityConfig()
         self.diagnostics = []
         self._coalesce, self._checks = Coalescer(self._report), {}
         self.timeout_s, self.poll_s, self.stop = timeout_s, poll_s, stop
@@ -200,4 +201,31 @@ def paced(items: Iterable[Chunk | EventChunk], speed: float = 1.0,
         yield item
 
 
-__all__ = ["FollowSource", "paced", "wait_for_file"]
+
+
+def wait_for_data(path: Path, timeout_s: float, poll_s: float = 0.2) -> McapSource:
+    """Wait until a (growing) recording holds its first message; return a source over it."""
+    wait_for_file(path, timeout_s)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        src = McapSource(path)
+        if src.origin_ns is not None:
+            return src
+        if time.monotonic() > deadline:
+            raise RecordingError(f"{path}: no message was written within {timeout_s:g} s")
+        time.sleep(poll_s)
+
+
+def add_arguments(p) -> None:
+    """``--realtime``, ``--follow`` and ``--follow-timeout`` of ``rotorscope replay``."""
+    g = p.add_argument_group("live playback")
+    g.add_argument("--realtime", action="store_true",
+                   help="pace the replay at recording speed (for watching it in rerun)")
+    g.add_argument("--follow", action="store_true",
+                   help="process a recording that is still being written, waiting for each new "
+                        "record; stop at its footer or after --follow-timeout without growth")
+    g.add_argument("--follow-timeout", type=float, default=10.0, metavar="S",
+                   help="with --follow: stop after S seconds without growth (default 10)")
+
+
+__all__ = ["FollowSource", "add_arguments", "paced", "wait_for_data", "wait_for_file"]

@@ -6,7 +6,8 @@ buffered per entity and sent with ``send_columns`` in batches of about ``batch_s
 origin, computed from the integer sample index (:func:`pipeline.chunk.indices_to_ns`). Entity
 paths mirror the topics (``/torque/speed``). A ``BladePassages`` topic ``<base>/passages`` gives
 one point series per value column (``<base>/passages/code_blade`` …), the clearance of each
-blade as its own line (``<base>/clearance/blade_07``) and a blade × revolution clearance map
+blade as its own line (``<base>/clearance/blade_07``; with a ``blade`` column the clearance goes
+there only) and a blade × revolution clearance map
 (``<base>/clearance_map``, a tensor of the last ``map_revolutions`` revolutions).
 
 Display budget: a series faster than ``budget`` samples per second of recording is decimated to
@@ -291,12 +292,13 @@ class RerunSink:
             return
         t = (ev.t_ns - ev.origin_ns).astype(np.int64)
         f = ev.fields
+        per_blade = "blade" in f and "clearance_mm" in f
         for name in EVENT_VALUES:
-            if name in f:
+            if name in f and not (per_blade and name == "clearance_mm"):
                 s = self._series(f"{ev.signal}/{name}", float(NS_PER_S), points=True)
                 self._add(s, t, np.asarray(f[name], np.float64))
         base = ev.signal[: -len("/passages")] if ev.signal.endswith("/passages") else ev.signal
-        if "blade" in f and "clearance_mm" in f:
+        if per_blade:
             blade = np.asarray(f["blade"], np.int64)
             mm = np.asarray(f["clearance_mm"], np.float64)
             blades = self._blade_count(base, blade)
@@ -304,7 +306,8 @@ class RerunSink:
             for b in np.unique(blade[blade >= 0]):
                 m = blade == b
                 s = self._series(f"{base}/clearance/blade_{int(b):0{width}d}", float(NS_PER_S),
-                                 colour=_blade_colour(int(b), blades))
+                                 colour=_TRUTH if base.startswith("/truth/") else
+                                 _blade_colour(int(b), blades))
                 self._add(s, t[m], mm[m])
             if "revolution" in f:
                 mp = self.maps.get(base)
@@ -521,5 +524,63 @@ def open_recording(targets: RerunTargets, *, recording_id: str | None = None):
     return rec, server
 
 
-__all__ = ["DEFAULT_BUDGET", "RerunSink", "RerunTargets", "ViewerServer", "has_display",
-           "minmax_select", "open_recording", "rerun_cli"]
+# -- the command line ------------------------------------------------------------------
+
+DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+
+def add_arguments(p) -> None:
+    """The ``--rerun*`` options of ``rotorscope replay``."""
+    g = p.add_argument_group("rerun (live visual debugging; any combination)")
+    g.add_argument("--rerun", type=Path, metavar="FILE.rrd", help="write a rerun recording with its blueprint")
+    g.add_argument("--rerun-connect", nargs="?", const=DEFAULT_URL, metavar="URL",
+                   help=f"stream to a running rerun viewer (default {DEFAULT_URL})")
+    g.add_argument("--rerun-serve", action="store_true",
+                   help="serve the recording over gRPC with a web viewer (kept up until Ctrl-C)")
+    g.add_argument("--rerun-bind", default="127.0.0.1", metavar="ADDR",
+                   help="with --rerun-serve: address to bind (default 127.0.0.1, this machine only)")
+    g.add_argument("--rerun-port", type=int, default=9876, metavar="PORT",
+                   help="with --rerun-serve/--rerun-spawn: gRPC port (default 9876)")
+    g.add_argument("--rerun-web-port", type=int, default=9090, metavar="PORT",
+                   help="with --rerun-serve: web viewer port (default 9090)")
+    g.add_argument("--rerun-spawn", action="store_true", help="start a native rerun viewer (needs a display)")
+    g.add_argument("--rerun-budget", type=float, default=DEFAULT_BUDGET, metavar="N",
+                   help=f"display budget: samples per series per second of recording, min/max "
+                        f"decimated beyond it (default {DEFAULT_BUDGET}; 0 = every sample)")
+
+
+class RerunOutput:
+    """What the ``--rerun*`` options ask for: the sinks for ``replay``, and a server to keep up."""
+
+    def __init__(self, args, rig: Rig | None, *, command: str | None = None):
+        self.targets = RerunTargets(save=args.rerun, connect=args.rerun_connect, serve=args.rerun_serve,
+                                    bind=args.rerun_bind, grpc_port=args.rerun_port,
+                                    web_port=args.rerun_web_port, spawn=args.rerun_spawn)
+        if args.rerun_budget < 0:
+            raise UserError(f"--rerun-budget must be >= 0, got {args.rerun_budget:g}")
+        for name in ("rerun_port", "rerun_web_port"):
+            if not 0 < getattr(args, name) < 65536:
+                raise UserError(f"--{name.replace('_', '-')}: not a port number: {getattr(args, name)}")
+        self.sinks, self.server = [], None
+        if not self.targets.any:
+            return
+        rec, self.server = open_recording(self.targets)
+        if self.server is not None:
+            print(f"rerun web viewer: {self.server.web_url}", file=sys.stderr)
+        self.sinks.append(RerunSink(rec, rig=rig, source=str(args.recording), command=command,
+                                    budget=args.rerun_budget, live=self.targets.live))
+
+    def finish(self) -> None:
+        """With ``--rerun-serve``, keep serving until Ctrl-C."""
+        if self.server is not None:
+            print(f"rerun: serving at {self.server.web_url} (gRPC {self.server.grpc_url}); "
+                  "Ctrl-C to stop", file=sys.stderr)
+            self.server.wait()
+
+    def stop(self) -> None:
+        if self.server is not None:
+            self.server.stop()
+
+
+__all__ = ["DEFAULT_BUDGET", "RerunOutput", "RerunSink", "RerunTargets", "ViewerServer",
+           "add_arguments", "has_display", "minmax_select", "open_recording", "rerun_cli"]

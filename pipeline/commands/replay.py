@@ -23,6 +23,9 @@ def add_arguments(p) -> None:
     p.add_argument("--raw", action="store_true", help="also write the raw input signals")
     p.add_argument("--compression", choices=["none", "lz4", "zstd"], default="lz4")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    from .. import follow, rerun_sink
+    rerun_sink.add_arguments(p)
+    follow.add_arguments(p)
 
 
 def run(args) -> int:
@@ -33,21 +36,37 @@ def run(args) -> int:
         raise UserError("--chunk-ms must be positive")
     if args.start is not None and args.end is not None and args.end <= args.start:
         raise UserError(f"--end {args.end} is not after --start {args.start}")
-    if not args.recording.exists():
+    if not args.recording.exists() and not args.follow:
         raise UserError(f"{args.recording}: no such file")
     out = args.out or Path(args.recording.stem + ".results.mcap")
     from ..reliability import ReplayInterrupted
+    from ..rerun_sink import RerunOutput
 
+    command = shlex.join(["rotorscope", *sys.argv[1:]])
+    if args.follow:
+        from ..follow import wait_for_data
+        wait_for_data(args.recording, args.follow_timeout)
+    rig = args.rig
+    if args.rerun or args.rerun_connect or args.rerun_serve or args.rerun_spawn:
+        from ..mcap_source import McapSource
+        from ..replay import recording_rig
+        rig = recording_rig(McapSource(args.recording), args.rig)  # the sink needs it first
+    live = RerunOutput(args, rig, command=command)
     try:
-        stats = replay(args.recording, rig=args.rig, out=out, start_s=args.start, end_s=args.end,
-                       chunk_ms=args.chunk_ms, raw=args.raw, topics=args.topics,
-                       command=shlex.join(["rotorscope", *sys.argv[1:]]), quiet=args.quiet,
-                       compression=args.compression)
-    except ReplayInterrupted as e:
-        print(f"rotorscope: interrupted: {out} is finished and complete up to {e.complete_s:.3f} s "
-              "of recording", file=sys.stderr)
-        return 130
-    if not args.quiet:
-        print(f"{out}: {stats.recording_s:.2f} s of recording in {stats.wall_s:.2f} s "
-              f"({stats.realtime_factor:.1f}x real time)", file=sys.stderr)
+        try:
+            stats = replay(args.recording, rig=rig, out=out, start_s=args.start, end_s=args.end,
+                           chunk_ms=args.chunk_ms, raw=args.raw, topics=args.topics,
+                           command=command, quiet=args.quiet, compression=args.compression,
+                           raw_sinks=live.sinks, realtime=args.realtime, follow=args.follow,
+                           follow_timeout_s=args.follow_timeout)
+        except ReplayInterrupted as e:
+            print(f"rotorscope: interrupted: {out} is finished and complete up to {e.complete_s:.3f} s "
+                  "of recording", file=sys.stderr)
+            return 130
+        if not args.quiet:
+            print(f"{out}: {stats.recording_s:.2f} s of recording in {stats.wall_s:.2f} s "
+                  f"({stats.realtime_factor:.1f}x real time)", file=sys.stderr)
+        live.finish()
+    finally:
+        live.stop()
     return 0

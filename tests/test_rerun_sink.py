@@ -1,0 +1,209 @@
+"""The rerun sink: every result topic in the .rrd with the right sample count, the blueprint, the
+display budget, and the live path into a headless ``rerun --save`` server."""
+
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+import pipeline.replay as replay_module
+from pipeline import Chunk
+from pipeline.blueprint import dashboards
+from pipeline.chunk import indices_to_ns
+from pipeline.cli import main
+from pipeline.results import load
+from pipeline.rerun_sink import _Series, minmax_select, rerun_cli
+from pipeline.rig import parse_rig
+from pipeline.testing import write_recording
+from rerun_helpers import (RIG, TORQUE_ONLY_RIG, bench_channels, fake_stages, free_port,
+                           rrd_blueprint, rrd_column, rrd_properties, rrd_rows)
+
+pytest.importorskip("rerun")
+T0_NS = 1_700_000_000_000_000_000   # a bench clock in Unix time
+
+
+@pytest.fixture
+def recording(tmp_path, monkeypatch):
+    monkeypatch.setattr(replay_module, "build_stages", fake_stages)
+    path = tmp_path / "bench.mcap"
+    channels = bench_channels()
+    write_recording(path, channels, rig_text=RIG, t0_ns=T0_NS)
+    return path, channels
+
+
+def expected_rows(results_path, channels) -> dict[str, int]:
+    """Entity rows a budget-free .rrd must hold: each results topic, its events, and the inputs."""
+    signals, events = load(results_path)
+    want = {t: len(s.samples) for t, s in signals.items() if not t.startswith("/diagnostics")}
+    for topic, cols in events.items():
+        n = len(cols["t_ns"])
+        for name in ("code_blade", "code_gap", "delta_code"):
+            if name in cols:
+                want[f"{topic}/{name}"] = n
+    want.update({t: len(x) for t, (_, x, _) in channels.items()})
+    return want, events
+
+
+def test_rrd_holds_every_result_topic_and_the_blueprint(recording, tmp_path):
+    path, channels = recording
+    out, rrd = tmp_path / "res.mcap", tmp_path / "view.rrd"
+    assert main(["replay", str(path), "--out", str(out), "--rerun", str(rrd),
+                 "--rerun-budget", "0", "--quiet"]) == 0
+    rows = rrd_rows(rrd)
+    want, events = expected_rows(out, channels)
+    assert len(want) >= 9
+    for entity, n in want.items():
+        assert rows.get(entity) == n, f"{entity}: {rows.get(entity)} rows in the .rrd, {n} in the results"
+    # clearance: one series per blade, together every passage; values and times exact
+    cols = events["/clearance/ecs1/passages"]
+    blades = sorted(e for e in rows if e.startswith("/clearance/ecs1/clearance/blade_"))
+    assert blades == [f"/clearance/ecs1/clearance/blade_{b:02d}" for b in range(12)]
+    assert sum(rows[b] for b in blades) == len(cols["t_ns"])
+    t, v = rrd_column(rrd, "/clearance/ecs1/clearance/blade_07")
+    m = cols["blade"] == 7
+    assert np.array_equal(t, cols["t_ns"][m] - T0_NS)   # the timeline: ns since the recording origin
+    assert np.allclose(v, cols["clearance_mm"][m])
+    assert rows["/clearance/ecs1/clearance_map"] >= 1
+    # sample times come from the integer index: speed at 1 kHz is exactly k ms
+    t, v = rrd_column(rrd, "/torque/speed")
+    assert np.array_equal(t, indices_to_ns(0, np.arange(1000), 1000.0))
+    containers, views = rrd_blueprint(rrd)
+    assert {"Torque", "Torque signals", "Clearance ecs1"} <= set(containers)
+    assert {"Speed (rad/s)", "Tracker ν vs search range (Hz)", "Clearance per blade (mm)",
+            "Raw code with detected blade and gap extremes",
+            "Clearance map: blade × revolution (mm)"} <= set(views)
+    props = rrd_properties(rrd)
+    assert props["rig"] == RIG and props["source"] == str(path) and props["version"]
+
+
+def test_torque_only_rig_shows_only_torque(tmp_path, monkeypatch):
+    monkeypatch.setattr(replay_module, "build_stages", fake_stages)
+    path, rrd = tmp_path / "t.mcap", tmp_path / "t.rrd"
+    ch = bench_channels(0.3)
+    del ch["/ecs1/code"]
+    write_recording(path, ch, rig_text=TORQUE_ONLY_RIG)
+    assert main(["replay", str(path), "--out", str(tmp_path / "r.mcap"), "--rerun", str(rrd), "--quiet"]) == 0
+    containers, _ = rrd_blueprint(rrd)
+    assert "Torque" in containers and not any(c.startswith("Clearance") for c in containers)
+
+
+def test_dashboards_follow_the_entities():
+    rig = parse_rig(RIG, "rig")
+    tabs = dashboards({"/torque/speed", "/torque/torque", "/torque/valid", "/truth/torque"}, rig)
+    assert [t.name for t in tabs] == ["Torque"]
+    views = {v.name: v.entities for v in tabs[0].views}
+    assert views == {"Speed (rad/s)": ("/torque/speed",),
+                     "Torque (N·m)": ("/torque/torque", "/truth/torque"),
+                     "Validity (bitmask) and tracker lock": ("/torque/valid",)}
+    tabs = dashboards({"/clearance/ecs1/clearance/blade_00", "/ecs1/code", "/torque/new_thing"}, rig)
+    assert [t.name for t in tabs] == ["Clearance ecs1", "Other"]
+    assert tabs[1].views[0].entities == ("/torque/new_thing",)   # nothing renamed gets lost
+
+
+def test_minmax_keeps_extremes_in_time_order():
+    keys = np.array([0, 0, 0, 0, 1, 1, 2, 3, 3, 3])
+    vals = np.array([3.0, 9.0, -1.0, 4.0, np.nan, np.nan, 5.0, 2.0, 2.0, 7.0])
+    assert minmax_select(keys, vals, 3).tolist() == [1, 2, 4, 6, 7, 9]
+    assert minmax_select(keys, vals, 1).tolist() == [1, 2, 4]
+
+
+def test_budget_decimation_is_chunking_invariant_and_keeps_extremes():
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal(200_003)
+    x[123_457] = 50.0
+    rate, budget = 100_000.0, 1000.0
+
+    def run(cuts, flushes):
+        s = _Series("/x", rate, int(np.ceil(2 * rate / budget)))
+        out_i, out_v = [], []
+        edges = [0, *cuts, len(x)]
+        for k, (a, b) in enumerate(zip(edges, edges[1:])):
+            s.add(np.arange(a, b, dtype=np.int64), x[a:b])
+            if k in flushes:
+                i, v = s.take(False)
+                out_i.append(i), out_v.append(v)
+        i, v = s.take(True)
+        return np.concatenate(out_i + [i]), np.concatenate(out_v + [v])
+
+    whole = run([], set())
+    for _ in range(3):
+        cuts = sorted(rng.integers(0, len(x), 30).tolist())
+        got = run(cuts, set(rng.integers(0, 31, 12).tolist()))
+        assert np.array_equal(got[0], whole[0]) and np.array_equal(got[1], whole[1])
+    idx, val = whole
+    assert len(idx) <= budget * len(x) / rate + 2
+    assert np.all(np.diff(idx) > 0)
+    b = int(np.ceil(2 * rate / budget))
+    buckets = x[: len(x) // b * b].reshape(-1, b)
+    assert np.array_equal(np.sort(val[: 2 * len(buckets)][::2].tolist() + val[: 2 * len(buckets)][1::2].tolist()),
+                          np.sort(np.concatenate([buckets.min(1), buckets.max(1)])))
+    assert 50.0 in val
+
+
+def test_budget_limits_high_rate_series_in_the_rrd(recording, tmp_path):
+    path, channels = recording
+    rrd = tmp_path / "b.rrd"
+    assert main(["replay", str(path), "--out", str(tmp_path / "r.mcap"), "--rerun", str(rrd),
+                 "--rerun-budget", "2000", "--quiet"]) == 0
+    rows = rrd_rows(rrd)
+    assert rows["/torque/speed"] == 1000                      # 1 kHz: under the budget, all kept
+    assert 1900 <= rows["/tach1/raw"] <= 2000                 # 50 kHz, 1 s -> 2000 per second
+    t, v = rrd_column(rrd, "/tach1/raw")
+    raw = channels["/tach1/raw"][1]
+    assert v.max() == raw.max() and v.min() == raw.min()
+
+
+def test_spawn_without_display_is_a_clear_error(recording, tmp_path, monkeypatch, capsys):
+    path, _ = recording
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["replay", str(path), "--out", str(tmp_path / "r.mcap"), "--rerun-spawn", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--rerun-spawn needs a display" in err and "Traceback" not in err
+
+
+def test_connect_to_nothing_is_a_clear_error(recording, tmp_path, capsys):
+    path, _ = recording
+    url = f"rerun+http://127.0.0.1:{free_port()}/proxy"
+    assert main(["replay", str(path), "--out", str(tmp_path / "r.mcap"), "--rerun-connect", url, "--quiet"]) == 2
+    assert "no rerun viewer listens" in capsys.readouterr().err
+
+
+def _wait_port(port, proc, timeout=20.0):
+    import socket
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read()
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            return
+        except OSError:
+            time.sleep(0.1)
+    raise AssertionError("rerun server did not start")
+
+
+def test_live_path_into_headless_rerun_save(recording, tmp_path):
+    path, channels = recording
+    port, saved, out = free_port(), tmp_path / "live.rrd", tmp_path / "r.mcap"
+    server = subprocess.Popen([*rerun_cli(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port),
+                               "--save", str(saved)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              text=True)
+    try:
+        _wait_port(port, server)
+        assert main(["replay", str(path), "--out", str(out), "--rerun-budget", "0", "--quiet",
+                     "--rerun-connect", f"rerun+http://127.0.0.1:{port}/proxy"]) == 0
+    finally:
+        server.send_signal(signal.SIGINT)
+        try:
+            server.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
+    rows = rrd_rows(saved)
+    want, _ = expected_rows(out, channels)
+    for entity, n in want.items():
+        assert rows.get(entity) == n, entity
+    containers, _ = rrd_blueprint(saved)
+    assert "Torque" in containers and "Clearance ecs1" in containers
