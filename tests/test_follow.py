@@ -1,0 +1,120 @@
+"""Following a recording while another thread writes it (a bench logger), and realtime pacing."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from mcap.writer import CompressionType, Writer
+
+import pipeline.replay as replay_module
+from pipeline import Chunk
+from pipeline.cli import main
+from pipeline.codec import encode_samples
+from pipeline.follow import FollowSource, paced
+from pipeline.mcap_source import McapSource
+from pipeline.proto import FILE_DESCRIPTOR_SET, SAMPLE_CHUNK
+from pipeline.results import load
+from rerun_helpers import RIG, bench_channels, fake_stages, rrd_rows
+
+T0_NS = 1_700_000_000_000_000_000
+
+
+def bench_logger(path, channels, *, message_len=1000, pause_s=0.004, finish=True, delay_s=0.0):
+    """Write ``channels`` the way a logger does: time order, small lz4 chunks, flushed as it goes."""
+    def run():
+        time.sleep(delay_s)
+        f = open(path, "wb")
+        w = Writer(f, compression=CompressionType.LZ4, chunk_size=16_000)
+        w.start("", "bench-logger")
+        w.add_attachment(0, 0, "rig.toml", "application/toml", RIG.encode())
+        sid = w.register_schema(SAMPLE_CHUNK, "protobuf", FILE_DESCRIPTOR_SET)
+        cids = {t: w.register_channel(t, "protobuf", sid) for t in channels}
+        msgs = []
+        for topic, (rate, x, unit) in channels.items():
+            step = int(message_len * rate / 50_000)
+            for k in range(0, len(x), step):
+                t = T0_NS + round(k * 1e9 / rate)
+                msgs.append((t, topic, encode_samples(t, rate, unit, x[k:k + step])))
+        msgs.sort(key=lambda m: m[0])
+        for t, topic, data in msgs:
+            w.add_message(cids[topic], t, data, t)
+            f.flush()
+            time.sleep(pause_s)
+        if finish:
+            w.finish()
+        f.close()
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    return th
+
+
+def chunks_of(src):
+    return [(c.signal, c.start, c.samples.copy()) for c in src]
+
+
+def test_follow_reads_a_growing_file_exactly_as_the_finished_one(tmp_path):
+    path = tmp_path / "growing.mcap"
+    ch = bench_channels(0.4)
+    writer = bench_logger(path, ch, delay_s=0.2)       # the file does not exist yet
+    src = FollowSource(path, chunk_ms=37, timeout_s=10, poll_s=0.01)
+    t0 = time.monotonic()
+    got = chunks_of(src)
+    writer.join()
+    assert src.finished and not src.timed_out
+    assert time.monotonic() - t0 > 0.3                  # it waited for the writer
+    ref = chunks_of(McapSource(path, chunk_ms=37))
+    assert [(s, k, len(x)) for s, k, x in got] == [(s, k, len(x)) for s, k, x in ref]
+    assert all(np.array_equal(a[2], b[2]) for a, b in zip(got, ref))
+    assert src.origin_ns == T0_NS and src.rig_text == RIG
+
+
+def test_follow_stops_after_the_timeout_when_the_logger_dies(tmp_path):
+    path = tmp_path / "died.mcap"
+    ch = {"/tach1/raw": bench_channels(0.2)["/tach1/raw"]}
+    bench_logger(path, ch, finish=False).join()          # no footer, maybe a partial chunk
+    src = FollowSource(path, chunk_ms=10, timeout_s=0.3, poll_s=0.01)
+    got = chunks_of(src)
+    assert src.timed_out and not src.finished
+    x = np.concatenate([c[2] for c in got])
+    truth = ch["/tach1/raw"][1]
+    assert 0 < len(x) <= len(truth) and np.array_equal(x, truth[:len(x)])
+
+
+def test_replay_follow_while_the_bench_writes(tmp_path, monkeypatch):
+    monkeypatch.setattr(replay_module, "build_stages", fake_stages)
+    path = tmp_path / "live.mcap"
+    ch = bench_channels(0.5)
+    writer = bench_logger(path, ch, delay_s=0.1)
+    out, rrd = tmp_path / "live.results.mcap", tmp_path / "live.rrd"
+    seen = []
+
+    class Spy(FollowSource):
+        def __iter__(self):
+            seen.append(self)
+            return super().__iter__()
+
+    monkeypatch.setattr(replay_module, "FollowSource", Spy)
+    assert main(["replay", str(path), "--follow", "--follow-timeout", "5", "--out", str(out),
+                 "--rerun", str(rrd), "--rerun-budget", "0", "--quiet"]) == 0
+    writer.join()
+    assert seen and seen[0].finished                     # read up to the logger's footer
+    ref = tmp_path / "ref.results.mcap"
+    assert main(["replay", str(path), "--out", str(ref), "--quiet"]) == 0
+    (a, ea), (b, eb) = load(out), load(ref)
+    assert a.keys() == b.keys() and ea.keys() == eb.keys()
+    for t in a:
+        assert np.array_equal(a[t].samples, b[t].samples), t
+    for t in ea:
+        assert all(np.array_equal(ea[t][k], eb[t][k]) for k in ea[t]), t
+    assert rrd_rows(rrd)["/torque/speed"] == len(b["/torque/speed"].samples)
+
+
+def test_paced_runs_no_faster_than_the_recording():
+    items = [Chunk("/x", k * 200, 10_000.0, np.zeros(200)) for k in range(11)]   # 11 × 20 ms
+    t0 = time.monotonic()
+    assert len(list(paced(items))) == 11
+    assert time.monotonic() - t0 >= 0.19
+    t0 = time.monotonic()
+    list(paced(items, speed=100.0))
+    assert time.monotonic() - t0 < 0.1
