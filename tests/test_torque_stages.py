@@ -1,0 +1,75 @@
+"""Torque stages alone and the whole chain: bit-identical output whatever the chunking."""
+
+import numpy as np
+import pytest
+
+from pipeline import Chunk
+from pipeline.graph import collect
+from pipeline.mcap_source import McapSource
+from pipeline.rig import parse_rig
+from pipeline.sim.torque import scenario_from_dict, simulate
+from pipeline.testing import assert_chunk_invariant
+from stages.torque.chain import build
+from stages.torque.combine import StiffnessTorque
+from stages.torque.phase import PhaseDifference
+from stages.torque.separate import Separate
+from stages.torque.tracker import FrequencyTracker
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory):
+    s = scenario_from_dict(dict(seed=5, duration_s=0.4, sample_rate_hz=50_000.0, teeth=30,
+                                speed_rpm=9_000.0, natural_frequency_hz=140.0, f_init_hz=135.0,
+                                f_min_hz=80.0, f_max_hz=250.0))
+    path = tmp_path_factory.mktemp("inv") / "short.mcap"
+    simulate(s, path)
+    src = McapSource(path)
+    d = collect(src)
+    raw = {t: Chunk(t, 0, s.sample_rate_hz, d[t], "V") for t in ("/tach1/raw", "/tach2/raw")}
+    return parse_rig(src.rig_text), raw
+
+
+def test_whole_chain_is_chunk_invariant(short):
+    rig, raw = short
+    assert_chunk_invariant(lambda: build(rig.torque), raw, trials=2, single_samples=1500)
+
+
+def test_each_stage_alone_is_chunk_invariant(short):
+    rig, raw = short
+    fs = raw["/tach1/raw"].rate_hz
+    sep = lambda: [Separate("/tach1/raw", "/c", "/v", carrier_highpass_hz=1000.0,
+                            vibration_band_hz=(40.0, 500.0), vibration_rate_hz=10_000.0,
+                            output_rate_hz=1000.0)]
+    assert_chunk_invariant(sep, {"/tach1/raw": raw["/tach1/raw"]}, trials=2)
+    phase = lambda: [PhaseDifference("/tach1/raw", "/tach2/raw", teeth=rig.torque.teeth,
+                                     psi0=rig.torque.phase_offset_rad, output_rate_hz=1000.0,
+                                     speed_min_rpm=1500.0, carrier_min_v=0.05)]
+    assert_chunk_invariant(phase, raw, trials=2)
+    rng = np.random.default_rng(3)
+    t = np.arange(8000) / 10_000.0
+    u = np.sin(2 * np.pi * 150 * t) * (1 + 0.5 * np.sin(2 * np.pi * 3 * t)) + 0.1 * rng.standard_normal(len(t))
+    u[3000:3004] = np.nan
+    track = lambda: [FrequencyTracker("/v", "/tr", f_min_hz=80.0, f_max_hz=250.0, f_init_hz=135.0,
+                                      output_rate_hz=1000.0)]
+    assert_chunk_invariant(track, {"/v": Chunk("/v", 0, 10_000.0, u, "V")}, trials=2)
+    n = 600
+    cols = {"/tw": rng.normal(0.017, 1e-4, n), "/fl": rng.integers(0, 2, n).astype(np.int32) * 32,
+            "/nug": rng.normal(140, 1, n), "/lg": rng.integers(0, 2, n).astype(np.int32),
+            "/nut": rng.normal(140, 1, n), "/lt": rng.integers(0, 2, n).astype(np.int32)}
+    comb = lambda: [StiffnessTorque(*cols, k_j=rig.torque.k_j, amplitude_ratio=0.75)]
+    assert_chunk_invariant(comb, {k: Chunk(k, 0, 1000.0, v, "") for k, v in cols.items()}, trials=2)
+    del fs
+
+
+def test_tracker_finds_a_clean_tone_and_holds_it_through_amplitude_swings():
+    """A tone 10 % above the start, amplitude swinging by 90 %: found, then held within 1 %."""
+    t = np.arange(30_000) / 10_000.0
+    amp = 1 - 0.9 * 0.5 * (1 - np.cos(2 * np.pi * 1.3 * t))
+    u = amp * np.sin(2 * np.pi * 165.0 * t) + 0.01 * np.random.default_rng(0).standard_normal(len(t))
+    tr = FrequencyTracker("/v", "/tr", f_min_hz=80.0, f_max_hz=250.0, f_init_hz=150.0,
+                          output_rate_hz=1000.0)
+    out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+    nu, lock = out["/tr/nu"], out["/tr/lock"]
+    assert np.median(np.abs(nu[500:] / 165.0 - 1)) < 0.01
+    assert np.all(np.abs(nu[1000:] / 165.0 - 1) < 0.01)
+    assert lock[1000:].mean() > 0.9
