@@ -96,7 +96,8 @@ class _Body:
             raise Damaged("a string is not UTF-8") from None
 
     def string_map(self) -> dict[str, str]:
-        end = self.pos + self.u32()
+        n = self.u32()
+        end = self.pos + n
         out = {}
         while self.pos < end:
             k = self.string()

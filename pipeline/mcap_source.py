@@ -477,6 +477,8 @@ class McapSource:
 def describe(path: str | Path) -> dict:
     """Everything ``rotorscope info`` prints: channels with rates, durations and gaps; the rig."""
     src = McapSource(path)
+    if src.origin_ns is None:
+        raise RecordingError(f"{src.path}: no message could be read")
     for _ in src:
         pass
     chans = []

@@ -22,6 +22,7 @@ from typing import Iterable
 from .diagnostics import Diagnostic
 from .errors import UserError
 from .mcap_source import McapSource, RecordingError
+from .proto import SAMPLE_CHUNK
 from .rig import Rig
 from .stage import Stage
 
@@ -115,6 +116,11 @@ def check_rig_topics(rig: Rig, source: McapSource) -> None:
         have = ", ".join(sorted(source.available)) or "none"
         raise RecordingError(f"{source.path}: no channel {', '.join(missing)} named by the rig "
                              f"(it has: {have})")
+    wrong = [(key, t) for key, t in named if source.available[t] != SAMPLE_CHUNK]
+    if wrong:
+        key, t = wrong[0]
+        raise RecordingError(f"{source.path}: channel {t} ({key}) has schema "
+                             f"{source.available[t]!r}, expected {SAMPLE_CHUNK}")
 
 
 def checked_topics(rig: Rig, source_signals: Iterable[str]) -> list[str]:

@@ -1,0 +1,233 @@
+"""Bad input ends with one clear line and exit status 2; faults leave a readable results file."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+from scipy.signal import butter, sosfilt
+
+from _damage import write
+from pipeline.mcap_source import McapSource
+
+ROOT = Path(__file__).resolve().parents[1]
+RIG = """[torque]
+tach_gearbox = "/tach1/raw"
+tach_turbine = "/tach2/raw"
+teeth = 40
+phase_offset_rad = 0.5
+inertia_turbine = 1.8
+inertia_propellers = [150.0, 140.0]
+gear_ratios = [5.5, 5.5]
+"""
+PROBE = """[[clearance.probe]]
+name = "ecs1"
+topic = "/tach1/raw"
+blades = 60
+circuit_gain_codes = 50000.0
+ld_over_l0 = 0.0187
+[clearance.probe.calibration]
+clearance_mm = [0.3, 0.5, 0.7, 0.9]
+code_blade = [100.0, 200.0, 150.0, 400.0]
+code_gap = [1000.0, 1000.0, 1000.0, 1000.0]
+"""
+
+
+def cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "pipeline", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd or ROOT, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory):
+    d = tmp_path_factory.mktemp("good")
+    x = np.random.default_rng(0).standard_normal(4000)
+    write(d / "rec.mcap", {"/tach1/raw": (1000.0, x), "/tach2/raw": (1000.0, x)}, rig_text=RIG)
+    return d
+
+
+def other_schema(d):
+    with open(d / "x.mcap", "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("std_msgs/String", "ros1msg", b"string data")
+        for topic in ("/tach1/raw", "/tach2/raw"):
+            cid = w.register_channel(topic, "ros1", sid)
+            w.add_message(cid, 0, b"\x00\x00\x00\x00", 0)
+        w.add_attachment(0, 0, "rig.toml", "application/toml", RIG.encode())
+        w.finish()
+
+
+CASES = {
+    "not an MCAP": (lambda d: (d / "x.mcap").write_text("hello"), [], "not an MCAP file"),
+    "empty file": (lambda d: (d / "x.mcap").write_bytes(b""), [], "not an MCAP file"),
+    "magic then garbage": (lambda d: (d / "x.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 40),
+                           [], "no message could be read"),
+    "wrong schema": (other_schema, [], "has schema 'std_msgs/String', expected rotorscope.SampleChunk"),
+    "rig key missing": (None, ["--rig", RIG.replace("teeth = 40\n", "")], "torque.teeth: missing"),
+    "rig key ill-typed": (None, ["--rig", RIG.replace("teeth = 40", 'teeth = "forty"')],
+                          "torque.teeth: expected an integer >= 1, got 'forty'"),
+    "rig not TOML": (None, ["--rig", "[torque\nteeth = "], "not valid TOML"),
+    "topic the recording lacks": (None, ["--rig", RIG.replace("/tach2/raw", "/tach9/raw")],
+                                  "no channel /tach9/raw (torque.tach_turbine)"),
+    "calibration not monotone": (None, ["--rig", PROBE],
+                                 "code_gap - code_blade is not monotone in clearance_mm"),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_bad_input_one_line_exit_2(tmp_path, good, case):
+    make, extra, message = CASES[case]
+    rec = good / "rec.mcap"
+    if make is not None:
+        make(tmp_path)
+        rec = tmp_path / "x.mcap"
+    if extra:
+        (tmp_path / "rig.toml").write_text(extra[1])
+        extra = ["--rig", tmp_path / "rig.toml"]
+    r = cli("replay", rec, *extra, "--out", tmp_path / "res.mcap")
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rotorscope: error: ") and message in lines[0], r.stderr
+    if make is not None and case != "wrong schema":
+        r = cli("info", rec)
+        assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_info_on_a_truncated_recording_lists_what_is_there(tmp_path, good):
+    data = (good / "rec.mcap").read_bytes()
+    (tmp_path / "t.mcap").write_bytes(data[:len(data) // 2])
+    r = cli("info", tmp_path / "t.mcap")
+    assert r.returncode == 0 and "no summary" in r.stdout and "/tach1/raw" in r.stdout
+
+
+class Diff:
+    """A two-input stand-in stage (the aligner needs equal rates)."""
+
+    def __init__(self, a, b, out):
+        from pipeline import Stage
+        self.__class__ = type("Diff", (Stage,), {"process": lambda s, x, y: [x.derive(
+            x.samples - y.samples, signal=out)]})
+        self.inputs, self.outputs = (a, b), (out,)
+
+
+def test_chain_with_rate_mismatched_inputs_is_left_out(tmp_path, monkeypatch, capsys):
+    import pipeline.replay as replay_mod
+    from pipeline.cli import main
+    from stages.iir import SosFilter
+    x = np.random.default_rng(0).standard_normal(4000)
+    write(tmp_path / "r.mcap", {"/tach1/raw": (1000.0, x), "/tach2/raw": (2000.0, np.r_[x, x]),
+                                "/ecs1/code": (1000.0, x)}, rig_text=RIG)
+    sos = butter(2, 0.1, output="sos")
+    monkeypatch.setattr(replay_mod, "build_stages", lambda rig: [
+        Diff("/tach1/raw", "/tach2/raw", "/torque/d"), SosFilter("/torque/d", "/torque/twist", sos),
+        SosFilter("/ecs1/code", "/clearance/ecs1/f", sos)])
+    assert main(["replay", str(tmp_path / "r.mcap"), "--out", str(tmp_path / "o.mcap"), "--quiet"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["rotorscope: rate_mismatch: /tach1/raw, /tach2/raw at 0.000000 s: inputs of one "
+                   "chain disagree in rate (/tach1/raw at 1000 Hz, /tach2/raw at 2000 Hz): the chain "
+                   "is not run (2 outputs missing, e.g. /torque/d)"]
+    src = McapSource(tmp_path / "o.mcap")
+    assert set(src.available) == {"/clearance/ecs1/f", "/diagnostics"}
+    y = np.concatenate([c.samples for c in src])
+    assert np.array_equal(y, sosfilt(sos, x))
+    with open(tmp_path / "o.mcap", "rb") as f:
+        (_, ch, m), = make_reader(f).iter_messages(topics=["/diagnostics"])
+    assert ch.message_encoding == "json" and b'"kind": "rate_mismatch"' in m.data
+    monkeypatch.setattr(replay_mod, "build_stages", lambda rig: [Diff("/tach1/raw", "/tach2/raw", "/d")])
+    assert main(["replay", str(tmp_path / "r.mcap"), "--out", str(tmp_path / "o.mcap"), "--quiet"]) == 2
+    assert "nothing to replay" in capsys.readouterr().err
+
+
+RUNNER = """
+import sys, time
+import numpy as np
+from scipy.signal import butter
+import pipeline.replay as R
+from stages.iir import SosFilter
+
+class Slow(SosFilter):
+    def process(self, chunk):
+        time.sleep(0.01)
+        out = super().process(chunk)
+        with open(sys.argv[1], "a") as f:
+            f.write(f"{chunk.stop / chunk.rate_hz}\\n")
+        return out
+
+sos = butter(2, 0.1, output="sos")
+R.build_stages = lambda rig: [Slow("/tach1/raw", "/f1", sos), SosFilter("/tach2/raw", "/f2", sos)]
+from pipeline.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def start_slow_replay(tmp_path):
+    x = np.random.default_rng(5).standard_normal(60_000)
+    write(tmp_path / "long.mcap", {"/tach1/raw": (2000.0, x), "/tach2/raw": (2000.0, x)},
+          rig_text=RIG, message_len=1000, chunk_size=1 << 20)
+    (tmp_path / "runner.py").write_text(textwrap.dedent(RUNNER))
+    progress = tmp_path / "progress.txt"
+    p = subprocess.Popen([sys.executable, str(tmp_path / "runner.py"), str(progress), "replay",
+                          str(tmp_path / "long.mcap"), "--out", str(tmp_path / "res.mcap"), "--quiet"],
+                         cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    return p, progress, x
+
+
+def processed_s(progress):
+    try:
+        lines = progress.read_text().split()
+    except FileNotFoundError:
+        return 0.0
+    return float(lines[-1]) if lines else 0.0
+
+
+def wait_for(progress, p, t_s):
+    deadline = time.monotonic() + 90
+    while processed_s(progress) < t_s:
+        assert p.poll() is None and time.monotonic() < deadline, "replay ended too early"
+        time.sleep(0.05)
+
+
+def test_sigkill_leaves_results_readable_up_to_the_last_second(tmp_path):
+    p, progress, x = start_slow_replay(tmp_path)
+    wait_for(progress, p, 12.0)
+    p.send_signal(signal.SIGKILL)
+    p.wait(30)
+    done = processed_s(progress)
+    src = McapSource(tmp_path / "res.mcap")
+    assert src.summary is None
+    got = {}
+    for c in src:
+        got.setdefault(c.signal, []).append(c)
+    f1 = np.concatenate([c.samples for c in got["/f1"]])
+    on_disk = len(f1) / 2000.0
+    print(f"SIGKILL at {done:.2f} s processed: {on_disk:.2f} s of /f1 on disk")
+    assert done - 2.0 <= on_disk <= done
+    assert np.array_equal(f1, sosfilt(butter(2, 0.1, output="sos"), x)[:len(f1)])
+    assert {d.kind for d in src.diagnostics} <= {"unfinished", "truncated"}
+
+
+def test_sigint_finishes_the_file_and_says_up_to_when(tmp_path):
+    p, progress, x = start_slow_replay(tmp_path)
+    wait_for(progress, p, 6.0)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    (line,) = [ln for ln in err.splitlines() if "interrupted" in ln]
+    complete = float(line.split("complete up to ")[1].split(" s")[0])
+    with open(tmp_path / "res.mcap", "rb") as f:
+        assert make_reader(f).get_summary() is not None      # finished cleanly
+    src = McapSource(tmp_path / "res.mcap")
+    got = {}
+    for c in src:
+        got.setdefault(c.signal, []).append(c.samples)
+    f1, f2 = np.concatenate(got["/f1"]), np.concatenate(got["/f2"])
+    assert 5.5 <= complete <= min(len(f1), len(f2)) / 2000.0 and src.diagnostics == []
+    assert np.array_equal(f1, sosfilt(butter(2, 0.1, output="sos"), x)[:len(f1)])

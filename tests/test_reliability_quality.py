@@ -1,0 +1,77 @@
+"""Sample-quality checks: NaN/Inf runs, flat and clipped sensors become NaN, reported once each."""
+
+import numpy as np
+import pytest
+
+from _damage import write
+from pipeline.mcap_source import McapSource
+
+RATE = 10_000.0
+
+
+def damaged_signal():
+    rng = np.random.default_rng(7)
+    n = np.arange(30_000)
+    amp = np.where((n >= 20_000) & (n < 25_000), 1.2, 0.5)   # loud for 0.5 s: saturates at +-0.8
+    x = amp * np.sin(2 * np.pi * 500 * n / RATE) + 0.01 * rng.standard_normal(30_000)
+    x = np.clip(x, -0.8, 0.8)
+    bad = np.zeros(len(x), bool)
+    x[2000:2030] = np.nan
+    x[2100:2105] = np.inf
+    bad[2000:2030] = bad[2100:2105] = True
+    x[9000:9600] = 0.125                      # stuck for 60 ms (flat: >= 5 ms)
+    bad[9000:9600] = True
+    x[9700:9720] = 0.3                        # 2 ms of identical values: not flat
+    clip = np.s_[20_000:25_000]
+    seg = x[clip]
+    # only runs of >= 3 samples at the extreme are called clipped
+    runs = np.zeros(len(seg), bool)
+    for sign in (1, -1):
+        at = seg == sign * 0.8
+        edges = np.flatnonzero(np.diff(np.r_[0, at.view(np.int8), 0]))
+        for a, b in zip(edges[::2], edges[1::2]):
+            if b - a >= 3:
+                runs[a:b] = True
+    bad[clip] |= runs
+    return x, bad
+
+
+@pytest.mark.parametrize("chunk_ms", [None, 1.3, 100])
+def test_bad_samples_become_nan_whatever_the_chunking(tmp_path, chunk_ms):
+    x, bad = damaged_signal()
+    write(tmp_path / "q.mcap", {"/t": (RATE, x), "/opr": (RATE, np.where(np.arange(len(x)) % 100 < 5, 5.0, 0.0))},
+          message_len=777)
+    src = McapSource(tmp_path / "q.mcap", chunk_ms=chunk_ms, quality=["/t"])
+    got = {}
+    for c in src:
+        got.setdefault(c.signal, []).append(c)
+    y = np.concatenate([c.samples for c in got["/t"]])
+    assert y.dtype == np.float64 and len(y) == len(x)
+    assert np.array_equal(np.isnan(y), bad)
+    assert np.array_equal(y[~bad], x[~bad])
+    assert not np.isnan(np.concatenate([c.samples for c in got["/opr"]])).any()  # not checked
+    k = [(d.kind, d.topic, round(d.time_s(src.origin_ns), 4), d.samples) for d in src.diagnostics]
+    assert k[0] == ("nonfinite", "/t", 0.2, 35)
+    assert k[1] == ("flat", "/t", 0.9, 600)
+    assert k[2][:3] == ("clipped", "/t", pytest.approx(2.0, abs=0.002)) and k[2][3] == int(bad[20_000:25_000].sum())
+    assert len(k) == 3                      # one line per stretch, not per clipped peak
+
+
+def test_integer_codes_clip_only_at_full_scale(tmp_path):
+    rng = np.random.default_rng(1)
+    code = (30_000 + 3 * rng.standard_normal(20_000)).round().astype(np.int32)  # repeats naturally
+    code[5000:5010] = 65535
+    write(tmp_path / "c.mcap", {"/ecs1/code": (RATE, code)}, message_len=1000)
+    src = McapSource(tmp_path / "c.mcap", quality=True)
+    y = np.concatenate([c.samples for c in src])
+    assert y.dtype == np.float64
+    assert np.flatnonzero(np.isnan(y)).tolist() == list(range(5000, 5010))
+    assert [(d.kind, d.samples) for d in src.diagnostics] == [("clipped", 10)]
+
+
+def test_without_quality_samples_pass_untouched(tmp_path):
+    x, _ = damaged_signal()
+    write(tmp_path / "q.mcap", {"/t": (RATE, x)})
+    src = McapSource(tmp_path / "q.mcap")
+    y = np.concatenate([c.samples for c in src])
+    assert np.array_equal(y, x, equal_nan=True) and src.diagnostics == []
