@@ -22,6 +22,7 @@ from .mcap_source import McapSource, RecordingError
 from .reliability import (Problems, ReplayInterrupted, StopOnInterrupt, check_rig_topics, checked_topics,
                           trusted_stages)
 from .progress import Progress
+from .proto import BLADE_PASSAGES, SAMPLE_CHUNK
 from .rig import Rig, load_rig, parse_rig
 
 
@@ -99,12 +100,16 @@ def replay(recording: str | Path, *, rig: Rig | str | Path | None = None,
         all_sinks = [TopicFilter(s, topics) for s in all_sinks]
         raw_sinks = [TopicFilter(s, topics) for s in raw_sinks]
     pipe = Pipeline(stages, all_sinks + raw_sinks)
+    chain_inputs, inputs = set(pipe.source_signals), pipe.source_signals
+    if raw_sinks:  # they also get the recording's other signals (a simulator's truth)
+        inputs = tuple(dict.fromkeys([*inputs, *(t for t, s in probe.available.items()
+                                                 if s in (SAMPLE_CHUNK, BLADE_PASSAGES))]))
     if follow:
-        source = FollowSource(recording, topics=pipe.source_signals, chunk_ms=chunk_ms,
+        source = FollowSource(recording, topics=inputs, chunk_ms=chunk_ms,
                               on_problem=problems.report, timeout_s=follow_timeout_s,
                               quality=checked_topics(rig, pipe.source_signals))
     else:
-        source = McapSource(recording, topics=pipe.source_signals, start_s=start_s, end_s=end_s,
+        source = McapSource(recording, topics=inputs, start_s=start_s, end_s=end_s,
                             chunk_ms=chunk_ms, on_problem=problems.report,
                             quality=checked_topics(rig, pipe.source_signals))
     lo = start_s or 0.0
@@ -117,9 +122,10 @@ def replay(recording: str | Path, *, rig: Rig | str | Path | None = None,
     with StopOnInterrupt() as stop:
         try:
             for item in paced(source) if realtime else source:
-                n_in += len(item)
-                pipe.push(item, to_sinks=raw)
-                if not raw:
+                if item.signal in chain_inputs:
+                    n_in += len(item)
+                    pipe.push(item, to_sinks=raw)
+                if not raw or item.signal not in chain_inputs:
                     for s in raw_sinks:
                         s.write(item)
                 progress.update(source.progress())

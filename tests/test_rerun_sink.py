@@ -29,6 +29,7 @@ def recording(tmp_path, monkeypatch):
     monkeypatch.setattr(replay_module, "build_stages", fake_stages)
     path = tmp_path / "bench.mcap"
     channels = bench_channels()
+    channels["/truth/speed"] = (1000.0, np.linspace(600.0, 700.0, 1000), "rad/s")
     write_recording(path, channels, rig_text=RIG, t0_ns=T0_NS)
     return path, channels
 
@@ -53,7 +54,8 @@ def test_rrd_holds_every_result_topic_and_the_blueprint(recording, tmp_path):
                  "--rerun-budget", "0", "--quiet"]) == 0
     rows = rrd_rows(rrd)
     want, events = expected_rows(out, channels)
-    assert len(want) >= 9
+    assert len(want) >= 10 and "/truth/speed" in want          # the truth is shown, too ...
+    assert "/truth/speed" not in load(out)[0]                   # ... but not written as a result
     for entity, n in want.items():
         assert rows.get(entity) == n, f"{entity}: {rows.get(entity)} rows in the .rrd, {n} in the results"
     # clearance: one series per blade, together every passage; values and times exact
