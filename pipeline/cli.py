@@ -18,6 +18,7 @@ COMMANDS = [
     "pipeline.commands.info",
     "pipeline.commands.regress",
     "pipeline.commands.simulate_torque",
+    "pipeline.commands.calibrate_torque",
     "pipeline.commands.simulate_clearance",
     "pipeline.commands.influence",
 ]
