@@ -123,19 +123,25 @@ def rrd_column(path, entity: str, column: str = "Scalars:scalars"):
 
 
 def rrd_blueprint(path) -> tuple[list[str], list[str]]:
-    """(container names, view names) of the last blueprint in the file."""
+    """(container names, view names) of the blueprint sent last (a live sink may send several)."""
     reader = _reader(path)
-    bps = reader.blueprints()
-    assert bps, f"{path}: no blueprint"
-    containers, views = [], []
-    for ch in reader.stream(store=bps[-1]).to_chunks():
-        rb = ch.to_record_batch()
-        names = rb.schema.names
-        for col, into in (("ContainerBlueprint:display_name", containers),
-                          ("ViewBlueprint:display_name", views)):
-            if col in names:
-                for v in rb.column(col).to_pylist():
-                    into.extend(v if isinstance(v, list) else [v])
+    stores = reader.blueprints()
+    assert stores, f"{path}: no blueprint"
+    found = []
+    for store in stores:
+        containers, views, sent = [], [], 0
+        for ch in reader.stream(store=store).to_chunks():
+            rb = ch.to_record_batch()
+            names = rb.schema.names
+            if "log_time" in names:
+                sent = max(sent, max(rb.column("log_time").cast("int64").to_pylist()))
+            for col, into in (("ContainerBlueprint:display_name", containers),
+                              ("ViewBlueprint:display_name", views)):
+                if col in names:
+                    for v in rb.column(col).to_pylist():
+                        into.extend(v if isinstance(v, list) else [v])
+        found.append((sent, containers, views))
+    _, containers, views = max(found, key=lambda f: f[0])
     return containers, views
 
 
