@@ -1,0 +1,483 @@
+"""numba kernels of the clearance chain: passage detection with extremum fits, blade numbering,
+clearance through the inverted circuit transfer and the calibration curves.
+
+Each kernel is a pure function of (input arrays, explicit state arrays, parameters) -> output
+arrays; the state arrays are updated in place, so a stream cut anywhere gives the same outputs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipeline import _numba_cache  # noqa: F401  (before numba)
+from numba import njit
+
+# --- detector state: float slots -------------------------------------------------------------
+TOP, BOTTOM, EXT_VAL, PB_VAL, PB_POS, PB_GAP, LAST_GAP, PERIOD, LAST_POS = 0, 1, 2, 3, 4, 5, 6, 7, 8
+E1, E2, E3, C1, C2, C3, OPR_PREV, PB_OPR_REF, PB_OPR_T, PB_OPR_N, PB_WIDTH, PB_FLAGS, DEPTH = range(9, 22)
+N_FSTATE = 22
+# --- detector state: int slots ---------------------------------------------------------------
+MODE, EXT_IDX, REGION, PENDING, NEXT, GAP_FULL, OPR_HIGH, STARTED = range(8)
+N_ISTATE = 8
+ACQUIRE, IN_GAP, IN_BLADE = 0, 1, 2
+# --- blade event columns ---------------------------------------------------------------------
+B_INDEX, B_FRAC, B_CODE, B_GAP_BEFORE, B_GAP_AFTER, B_FLAGS, B_OPR_REF, B_OPR_T, B_OPR_N, B_WIDTH = range(10)
+N_BCOLS = 10
+# --- flag bits (blade events and passages) ---------------------------------------------------
+FLAG_BLADE_FIT = 1       # blade extremum: parabola failed, raw sample extreme used
+FLAG_GAP_FIT = 2         # a gap extremum: parabola failed, raw sample extreme used
+FLAG_NO_GAP_BEFORE = 4   # no gap extremum before the blade (start, or after a gap in the input)
+FLAG_NO_GAP_AFTER = 8    # no gap extremum after the blade (a gap in the input followed)
+FLAG_UNNUMBERED = 16     # blade number unknown (before the first once-per-revolution pulse)
+FLAG_OUT_OF_RANGE = 32   # ΔC outside the calibration curves: clearance NaN
+FLAG_NO_CALIBRATION = 64  # the rig has no calibration table: clearance NaN
+
+
+def new_detector_state():
+    f = np.zeros(N_FSTATE)
+    f[[TOP, BOTTOM, PB_GAP, LAST_GAP, LAST_POS, E1, E2, E3, C1, C2, C3]] = np.nan
+    i = np.zeros(N_ISTATE, dtype=np.int64)
+    return f, i
+
+
+@njit(cache=True)
+def fit_parabola(ring, mask, lo, hi, c):
+    """Least-squares parabola through ring[lo..hi] (absolute indices, centred on c).
+
+    Returns (ok, vertex offset from c, vertex value); not ok when fewer than 3 samples, a flat or
+    wrongly curved fit is left to the caller to judge by the sign of the returned curvature.
+    """
+    s0 = s1 = s2 = s3 = s4 = 0.0
+    y0 = y1 = y2 = 0.0
+    for j in range(lo, hi + 1):
+        t = float(j - c)
+        v = ring[j & mask]
+        t2 = t * t
+        s0 += 1.0
+        s1 += t
+        s2 += t2
+        s3 += t2 * t
+        s4 += t2 * t2
+        y0 += v
+        y1 += v * t
+        y2 += v * t2
+    # normal equations [s4 s3 s2; s3 s2 s1; s2 s1 s0] [A B C] = [y2 y1 y0]
+    det = s4 * (s2 * s0 - s1 * s1) - s3 * (s3 * s0 - s1 * s2) + s2 * (s3 * s1 - s2 * s2)
+    if s0 < 3 or det == 0.0:
+        return 0.0, 0.0, 0.0
+    a = (y2 * (s2 * s0 - s1 * s1) - s3 * (y1 * s0 - s1 * y0) + s2 * (y1 * s1 - s2 * y0)) / det
+    b = (s4 * (y1 * s0 - s1 * y0) - y2 * (s3 * s0 - s1 * s2) + s2 * (s3 * y0 - y1 * s2)) / det
+    cc = (s4 * (s2 * y0 - y1 * s1) - s3 * (s3 * y0 - y1 * s2) + y2 * (s3 * s1 - s2 * s2)) / det
+    if a == 0.0:
+        return 0.0, 0.0, 0.0
+    tv = -b / (2.0 * a)
+    return a, tv, cc - b * b / (4.0 * a)
+
+
+@njit(cache=True)
+def _extremum(ring, mask, lo, hi, c, cval, sign):
+    """Fitted extremum (sign +1: minimum, -1: maximum) over [lo, hi]; falls back to the sample."""
+    a, tv, val = fit_parabola(ring, mask, lo, hi, c)
+    if a * sign > 0.0 and c + tv >= lo - 0.5 and c + tv <= hi + 0.5:
+        return True, c + tv, val
+    return False, float(c), cval
+
+
+@njit(cache=True)
+def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
+    """Blade passages on a code stream: adaptive hysteresis thresholds, fitted extremes.
+
+    The thresholds are relative to the current gap, so a drifting baseline does not move them:
+    a blade starts when the code falls ``prm[0]·D`` below the running maximum of the gap (``D``:
+    the mean dip depth of the last passages, so dips may shrink tenfold), and ends when it has
+    recovered ``prm[1]`` of the way from the blade's running minimum back to that gap maximum
+    (hysteresis). Acquisition (at the start, after a gap in the input, or when nothing passed
+    for four blade periods) arms once the code has spanned ``prm[2]`` codes. At each blade exit
+    a parabola is fitted over ``±prm[3]·width`` samples around the lowest sample (the extreme of
+    noisy samples is biased, the vertex of the fit is not); at each gap end over ``±prm[4]·length``
+    around the highest. A blade event is emitted with the gap extremes on both sides once the gap
+    after it ends. ``opr``: once-per-revolution TTL, rising edges at ``prm[5]`` V with hysteresis
+    to ``prm[6]`` V; each blade carries the last edge before it, the revolution period and count.
+
+    Returns (blade events [n, N_BCOLS], gap events [n, 3] (index, frac, code), decimated
+    [n, 3] (index, top, enter level), watermark).
+    """
+    n = len(x)
+    mask = len(ring) - 1
+    f_in, f_out, min_span, h_blade, h_gap = prm[0], prm[1], prm[2], prm[3], prm[4]
+    opr_hi, opr_lo = prm[5], prm[6]
+    nbmax = n // 2 + 2
+    bev = np.empty((nbmax, N_BCOLS))
+    gev = np.empty((nbmax, 3))
+    first_dec = ((start + decim - 1) // decim) * decim
+    ndec = 0 if first_dec >= start + n else (start + n - 1 - first_dec) // decim + 1
+    dec = np.empty((ndec, 3))
+    nb = 0
+    ng = 0
+    nd = 0
+    if n > 0 and ist[STARTED] and start != ist[NEXT]:
+        # a gap in the input: the pending blade loses its gap after, detection re-acquires
+        nb = _lose_track(bev, nb, fs, ist, float(x[0]))
+    if n > 0:
+        ist[STARTED] = 1
+    for k in range(n):
+        i = start + k
+        v = float(x[k])
+        ring[i & mask] = v
+        if fs[TOP] != fs[TOP]:
+            fs[TOP] = v
+            fs[BOTTOM] = v
+        mode = ist[MODE]
+        level = v
+        if mode == ACQUIRE:
+            fs[TOP] = max(fs[TOP], v)
+            fs[BOTTOM] = min(fs[BOTTOM], v)
+            span = fs[TOP] - fs[BOTTOM]
+            level = fs[BOTTOM] + f_in * span
+            if span > min_span and v > fs[BOTTOM] + f_out * span:
+                fs[DEPTH] = span
+                ist[MODE] = IN_GAP
+                ist[REGION] = i
+                ist[EXT_IDX] = i
+                fs[EXT_VAL] = v
+                ist[GAP_FULL] = 0
+        elif mode == IN_GAP:
+            if v > fs[EXT_VAL]:
+                fs[EXT_VAL] = v
+                ist[EXT_IDX] = i
+            level = fs[EXT_VAL] - f_in * fs[DEPTH]
+            if fs[PERIOD] > 0 and i - ist[REGION] > 4 * fs[PERIOD]:
+                nb = _lose_track(bev, nb, fs, ist, v)
+            elif v < level:
+                gval = np.nan
+                gflag = 0
+                if ist[GAP_FULL]:
+                    c = ist[EXT_IDX]
+                    h = max(2, int(h_gap * (i - ist[REGION]) + 0.5))
+                    lo = max(c - h, ist[REGION], i - mask)
+                    hi = min(c + h, i - 1)
+                    ok, pos, gval = _extremum(ring, mask, lo, hi, c, fs[EXT_VAL], -1.0)
+                    if not ok:
+                        gflag = FLAG_GAP_FIT
+                    gi = math.floor(pos + 0.5)
+                    gev[ng, 0] = gi
+                    gev[ng, 1] = pos - gi
+                    gev[ng, 2] = gval
+                    ng += 1
+                if ist[PENDING]:
+                    extra = gflag
+                    if gval != gval:
+                        extra |= FLAG_NO_GAP_AFTER
+                    nb = _emit_blade(bev, nb, fs, gval, extra)
+                    ist[PENDING] = 0
+                fs[LAST_GAP] = gval
+                fs[PB_FLAGS] = gflag
+                fs[TOP] = fs[EXT_VAL]
+                ist[MODE] = IN_BLADE
+                ist[REGION] = i
+                ist[EXT_IDX] = i
+                fs[EXT_VAL] = v
+        else:  # IN_BLADE
+            if v < fs[EXT_VAL]:
+                fs[EXT_VAL] = v
+                ist[EXT_IDX] = i
+            level = fs[EXT_VAL] + f_out * (fs[TOP] - fs[EXT_VAL])
+            if fs[PERIOD] > 0 and i - ist[REGION] > 4 * fs[PERIOD]:
+                nb = _lose_track(bev, nb, fs, ist, v)
+            elif v > level:
+                c = ist[EXT_IDX]
+                width = i - ist[REGION]
+                h = max(2, int(h_blade * width + 0.5))
+                lo = max(c - h, ist[REGION], i - mask)
+                hi = min(c + h, i)
+                ok, pos, val = _extremum(ring, mask, lo, hi, c, fs[EXT_VAL], 1.0)
+                flags = int(fs[PB_FLAGS])
+                if not ok:
+                    flags |= FLAG_BLADE_FIT
+                if fs[LAST_GAP] != fs[LAST_GAP]:
+                    flags |= FLAG_NO_GAP_BEFORE
+                fs[PB_VAL] = val
+                fs[PB_POS] = pos
+                fs[PB_GAP] = fs[LAST_GAP]
+                fs[PB_WIDTH] = width
+                fs[PB_FLAGS] = flags
+                # the last once-per-revolution edge before the blade
+                if fs[E1] == fs[E1] and fs[E1] <= pos:
+                    fs[PB_OPR_REF], fs[PB_OPR_T], fs[PB_OPR_N] = fs[E1], fs[E1] - fs[E2], fs[C1]
+                elif fs[E2] == fs[E2]:
+                    fs[PB_OPR_REF], fs[PB_OPR_T], fs[PB_OPR_N] = fs[E2], fs[E2] - fs[E3], fs[C2]
+                else:
+                    fs[PB_OPR_REF], fs[PB_OPR_T], fs[PB_OPR_N] = np.nan, np.nan, np.nan
+                ist[PENDING] = 1
+                fs[DEPTH] += 0.2 * (fs[TOP] - val - fs[DEPTH])
+                if fs[LAST_POS] == fs[LAST_POS]:
+                    dt = pos - fs[LAST_POS]
+                    if fs[PERIOD] <= 0:
+                        fs[PERIOD] = dt
+                    elif 0.6 * fs[PERIOD] < dt < 1.4 * fs[PERIOD]:
+                        fs[PERIOD] += 0.05 * (dt - fs[PERIOD])
+                fs[LAST_POS] = pos
+                ist[MODE] = IN_GAP
+                ist[REGION] = i
+                ist[EXT_IDX] = i
+                fs[EXT_VAL] = v
+                ist[GAP_FULL] = 1
+        if has_opr:
+            o = float(opr[k])
+            if ist[OPR_HIGH] == 0 and o > opr_hi:
+                mid = 0.5 * (opr_hi + opr_lo)
+                prev = fs[OPR_PREV]
+                epos = i - 1 + (mid - prev) / (o - prev) if prev < mid else float(i)
+                count = 1.0
+                if fs[E1] == fs[E1] and fs[E2] == fs[E2]:
+                    count = max(1.0, math.floor((epos - fs[E1]) / (fs[E1] - fs[E2]) + 0.5))
+                fs[E3], fs[E2], fs[C3], fs[C2] = fs[E2], fs[E1], fs[C2], fs[C1]
+                fs[E1] = epos
+                fs[C1] = (fs[C2] if fs[C2] == fs[C2] else 0.0) + count
+                ist[OPR_HIGH] = 1
+            elif ist[OPR_HIGH] == 1 and o < opr_lo:
+                ist[OPR_HIGH] = 0
+            fs[OPR_PREV] = o
+        if i % decim == 0:
+            dec[nd, 0] = i
+            dec[nd, 1] = fs[EXT_VAL] if mode == IN_GAP else fs[TOP]
+            dec[nd, 2] = level
+            nd += 1
+    if n > 0:
+        ist[NEXT] = start + n
+    wm = ist[NEXT]
+    if ist[MODE] == IN_BLADE:
+        wm = min(wm, ist[REGION])
+    if ist[PENDING]:
+        wm = min(wm, math.floor(fs[PB_POS] + 0.5))
+    return bev[:nb], gev[:ng], dec[:nd], wm
+
+
+@njit(cache=True)
+def _lose_track(bev, nb, fs, ist, v):
+    """Back to acquisition: emit the pending blade without its gap after."""
+    if ist[PENDING]:
+        nb = _emit_blade(bev, nb, fs, np.nan, FLAG_NO_GAP_AFTER)
+        ist[PENDING] = 0
+    ist[MODE] = ACQUIRE
+    fs[TOP] = v
+    fs[BOTTOM] = v
+    fs[LAST_GAP] = np.nan
+    fs[LAST_POS] = np.nan
+    return nb
+
+
+@njit(cache=True)
+def _emit_blade(bev, nb, fs, gap_after, extra_flags):
+    pos = fs[PB_POS]
+    bi = math.floor(pos + 0.5)
+    bev[nb, B_INDEX] = bi
+    bev[nb, B_FRAC] = pos - bi
+    bev[nb, B_CODE] = fs[PB_VAL]
+    bev[nb, B_GAP_BEFORE] = fs[PB_GAP]
+    bev[nb, B_GAP_AFTER] = gap_after
+    bev[nb, B_FLAGS] = int(fs[PB_FLAGS]) | extra_flags
+    bev[nb, B_OPR_REF] = fs[PB_OPR_REF]
+    bev[nb, B_OPR_T] = fs[PB_OPR_T]
+    bev[nb, B_OPR_N] = fs[PB_OPR_N]
+    bev[nb, B_WIDTH] = fs[PB_WIDTH]
+    return nb + 1
+
+
+# --- numbering state: float [prev_pos, period, prev_blade, prev_rev, started] ----------------
+def new_numbering_state():
+    return np.array([np.nan, 0.0, -1.0, -1.0, 0.0])
+
+
+@njit(cache=True)
+def number_kernel(pos, opr_ref, opr_t, opr_n, blades, use_opr, opr_offset, st):
+    """Blade number and revolution of each passage; ``keep`` False for a doubled detection.
+
+    With the once-per-revolution pulse: blade = round((t - t_opr)/T_rev·N - offset) (a missed or
+    doubled detection cannot shift the others). Without it: the first blade seen is blade 0 and
+    each passage advances by round(Δt/T_blade), T_blade averaged over about a revolution, so a
+    missed passage or a gap in the input skips the right number of blades.
+    """
+    n = len(pos)
+    blade = np.full(n, -1, dtype=np.int32)
+    rev = np.full(n, -1, dtype=np.int64)
+    keep = np.ones(n, dtype=np.bool_)
+    for e in range(n):
+        p = pos[e]
+        k = 0
+        if st[0] == st[0]:
+            dt = p - st[0]
+            if st[1] <= 0:
+                k = 1
+            else:
+                k = int(math.floor(dt / st[1] + 0.5))
+            if k == 0:
+                keep[e] = False
+                continue
+            if k == 1:
+                if st[1] <= 0:
+                    st[1] = dt
+                else:
+                    st[1] += (dt - st[1]) / blades
+        st[0] = p
+        if use_opr:
+            t_rev = opr_t[e]
+            if t_rev != t_rev and st[1] > 0:
+                t_rev = st[1] * blades
+            if opr_ref[e] != opr_ref[e] or t_rev != t_rev:
+                continue
+            kk = int(math.floor((p - opr_ref[e]) / t_rev * blades - opr_offset + 0.5))
+            r = int(opr_n[e]) - 1 + kk // blades
+            b = kk % blades
+            if r == st[3] and b == st[2]:
+                keep[e] = False
+                continue
+            blade[e], rev[e] = b, r
+            st[2], st[3] = b, r
+        else:
+            if st[4] == 0:
+                st[4] = 1.0
+                st[2], st[3] = 0.0, 0.0
+            else:
+                b = int(st[2]) + k
+                st[3] += b // blades
+                st[2] = b % blades
+            blade[e], rev[e] = int(st[2]), int(st[3])
+    return blade, rev, keep
+
+
+@njit(cache=True)
+def invert_circuit(c, d, k):
+    """q = a - l of a code (inverse of seed 001 eq. 5/7): r = C(1-d)/K, q = (d - r)/(r - 1)."""
+    r = c * (1.0 - d) / k
+    return (d - r) / (r - 1.0)
+
+
+@njit(cache=True)
+def pchip_eval(x, bp, coef):
+    """Piecewise cubic (scipy PPoly layout: coef[4, m-1] over breakpoints bp); NaN outside."""
+    if not (x >= bp[0] and x <= bp[-1]):
+        return np.nan
+    j = np.searchsorted(bp, x, side="right") - 1
+    if j >= len(bp) - 1:
+        j = len(bp) - 2
+    dx = x - bp[j]
+    return ((coef[0, j] * dx + coef[1, j]) * dx + coef[2, j]) * dx + coef[3, j]
+
+
+@njit(cache=True)
+def clearance_kernel(code_blade, gap_before, gap_after, d, k, bp, coef):
+    """Clearance (mm) per passage: Δq = mean(q_II) - q_I, free of a, through the calibration.
+
+    ``bp``/``coef``: the monotone (PCHIP) inverse of the calibration, clearance against Δq.
+    Returns the clearance (NaN outside the calibration, flagged), the mean gap q_II (for the
+    temperature indicator) and the flags.
+    """
+    n = len(code_blade)
+    y = np.empty(n)
+    qgap = np.empty(n)
+    flags = np.zeros(n, dtype=np.int64)
+    for e in range(n):
+        qi = invert_circuit(code_blade[e], d, k)
+        s = 0.0
+        m = 0
+        if gap_before[e] == gap_before[e]:
+            s += invert_circuit(gap_before[e], d, k)
+            m += 1
+        if gap_after[e] == gap_after[e]:
+            s += invert_circuit(gap_after[e], d, k)
+            m += 1
+        if m == 0:
+            y[e] = np.nan
+            qgap[e] = np.nan
+            continue
+        qgap[e] = s / m
+        y[e] = pchip_eval(qgap[e] - qi, bp, coef)
+        if y[e] != y[e]:
+            flags[e] = FLAG_OUT_OF_RANGE
+    return y, qgap, flags
+
+
+@njit(cache=True)
+def window_mean_kernel(index, value, decim, watermark, st):
+    """Mean of ``value`` over each window [g - decim, g) of the global grid g = m·decim.
+
+    A window is emitted once every event before its end is known (an event at or after g, or
+    the watermark reaching g). ``st``: [next g (-1 before the first event), sum, count].
+    Returns (grid indices g, means; NaN for a window without events).
+    """
+    n = len(index)
+    cap = n + 2
+    if st[0] >= 0:
+        cap += int(max(0.0, (watermark - st[0]) // decim + 1))
+    else:
+        cap += 1
+    gs = np.empty(cap, dtype=np.int64)
+    vals = np.empty(cap)
+    m = 0
+    for e in range(n):
+        i = index[e]
+        if st[0] < 0:
+            st[0] = (i // decim + 1) * decim
+        while st[0] <= i:
+            if m >= len(gs):
+                gs = np.concatenate((gs, np.empty(len(gs), dtype=np.int64)))
+                vals = np.concatenate((vals, np.empty(len(vals))))
+            gs[m] = int(st[0])
+            vals[m] = st[1] / st[2] if st[2] > 0 else np.nan
+            st[1] = 0.0
+            st[2] = 0.0
+            st[0] += decim
+            m += 1
+        if value[e] == value[e]:
+            st[1] += value[e]
+            st[2] += 1.0
+    while st[0] >= 0 and st[0] <= watermark:
+        if m >= len(gs):
+            gs = np.concatenate((gs, np.empty(len(gs), dtype=np.int64)))
+            vals = np.concatenate((vals, np.empty(len(vals))))
+        gs[m] = int(st[0])
+        vals[m] = st[1] / st[2] if st[2] > 0 else np.nan
+        st[1] = 0.0
+        st[2] = 0.0
+        st[0] += decim
+        m += 1
+    return gs[:m], vals[:m]
+
+
+@njit(cache=True)
+def block_mean_kernel(index, blade, rev, y, dc, blades, revs_per_block, acc, st):
+    """Per-blade means of clearance and ΔC over blocks of ``revs_per_block`` revolutions.
+
+    ``acc`` [blades, 3]: sums of y, ΔC and the count; ``st``: [current block (-1: none), last
+    index]. A block is emitted (one row per blade) when the first passage of a later block comes.
+    Returns rows (index, blade, first revolution of the block, mean y, mean ΔC).
+    """
+    n = len(index)
+    out = np.empty(((n // blades + 2) * blades, 5))
+    m = 0
+    for e in range(n):
+        if blade[e] < 0 or rev[e] < 0:
+            continue
+        blk = rev[e] // revs_per_block
+        if st[0] >= 0 and blk != st[0]:
+            for b in range(blades):
+                c = acc[b, 2]
+                out[m, 0] = st[1]
+                out[m, 1] = b
+                out[m, 2] = st[0] * revs_per_block
+                out[m, 3] = acc[b, 0] / c if c > 0 else np.nan
+                out[m, 4] = acc[b, 1] / c if c > 0 else np.nan
+                acc[b, 0] = 0.0
+                acc[b, 1] = 0.0
+                acc[b, 2] = 0.0
+                m += 1
+        st[0] = blk
+        st[1] = index[e]
+        if y[e] == y[e]:
+            acc[blade[e], 0] += y[e]
+            acc[blade[e], 1] += dc[e]
+            acc[blade[e], 2] += 1.0
+    return out[:m]
