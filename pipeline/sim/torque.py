@@ -24,7 +24,7 @@ from pipeline.rig import dump_rig
 
 from .torque_physics import first_order_lowpass, integrate, sensor_signal
 
-BLOCK = 1 << 16
+BLOCK_S = 0.5  # seconds of recording integrated and written at a time
 
 
 @dataclass
@@ -142,11 +142,12 @@ def simulate(s: TorqueScenario, out: str | Path) -> None:
     alpha = 1.0 - math.exp(-2 * math.pi * s.ripple_bandwidth_hz / fs)
     ripple_scale = s.ripple_nm * math.sqrt((2 - alpha) / alpha)  # unit-RMS after the low-pass
     decim = int(round(fs / s.truth_rate_hz))
+    block = decim * max(1, round(BLOCK_S * fs / decim))
     rig_text = dump_rig(s.rig_dict())
     with McapSink(out, rig_text=rig_text, command="rotorscope simulate torque",
-                  compression="zstd") as sink:
-        for lo in range(0, n_total, BLOCK):
-            n = min(BLOCK, n_total - lo)
+                  compression="zstd", max_span_s=(block - 0.5) / fs) as sink:
+        for lo in range(0, n_total, block):  # one message per topic and block: in time order
+            n = min(block, n_total - lo)
             idx = np.arange(lo, lo + n)
             t = idx / fs
             ripple = first_order_lowpass(rng.standard_normal(n), alpha, lp_state) * ripple_scale
