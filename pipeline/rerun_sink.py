@@ -55,7 +55,7 @@ _PALETTE = {
     "clearance_mm": (31, 119, 180), "temperature": (227, 119, 194), "f_min": (90, 90, 90),
     "f_max": (90, 90, 90),
 }
-_TRUTH = (128, 128, 128)
+_TRUTH = (128, 128, 128, 170)   # translucent grey: the estimate stays visible on top of it
 _STEP = {"valid", "lock"}
 
 
@@ -181,7 +181,7 @@ def _label(entity: str) -> str:
     return " ".join(parts)
 
 
-def _colour(entity: str) -> tuple[int, int, int]:
+def _colour(entity: str) -> tuple[int, ...]:
     if entity.startswith("/truth/"):
         return _TRUTH
     last = entity.rsplit("/", 1)[-1]
@@ -262,7 +262,8 @@ class RerunSink:
                 kw["aggregation_policy"] = "minmax"
             if last in _STEP:
                 kw["interpolation_mode"] = "stepafter"
-            style = rr.SeriesLines(names=label, colors=[colour], widths=[1.0], **kw)
+            width = 0.75 if entity.startswith("/truth/") else 1.0
+            style = rr.SeriesLines(names=label, colors=[colour], widths=[width], **kw)
         self.rec.log(entity, style, static=True)
         return s
 

@@ -162,3 +162,71 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+class HeadlessChromium:
+    """Headless Chromium driven over ``--remote-debugging-pipe`` (the DevTools protocol on fds 3/4)."""
+
+    FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             "--enable-unsafe-swiftshader"]
+
+    def __init__(self, exe: str = "/usr/bin/chromium", size=(1600, 1000)):
+        import os
+        import subprocess
+        import tempfile
+        to_chrome, self._w = os.pipe()
+        self._r, from_chrome = os.pipe()
+
+        def fds():  # the pipe ends become fds 3 and 4 of the child, as the protocol wants
+            a, b = os.dup(to_chrome), os.dup(from_chrome)
+            os.dup2(a, 3)
+            os.dup2(b, 4)
+
+        self.profile = tempfile.mkdtemp(prefix="chromium-")
+        self.proc = subprocess.Popen(
+            [exe, *self.FLAGS, f"--user-data-dir={self.profile}", "--remote-debugging-pipe",
+             f"--window-size={size[0]},{size[1]}", "about:blank"],
+            preexec_fn=fds, close_fds=False, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        os.close(to_chrome)
+        os.close(from_chrome)
+        self._id, self._buf = 0, b""
+        target = self.call("Target.createTarget", {"url": "about:blank"})["targetId"]
+        self.session = self.call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
+
+    def call(self, method: str, params=None, session: str | None = None) -> dict:
+        import json
+        import os
+        self._id += 1
+        msg = {"id": self._id, "method": method, "params": params or {}}
+        if session:
+            msg["sessionId"] = session
+        os.write(self._w, json.dumps(msg).encode() + b"\0")
+        while True:
+            while b"\0" not in self._buf:
+                data = os.read(self._r, 1 << 20)
+                if not data:
+                    raise EOFError("chromium closed the DevTools pipe")
+                self._buf += data
+            raw, self._buf = self._buf.split(b"\0", 1)
+            reply = json.loads(raw)
+            if reply.get("id") == self._id:
+                if "error" in reply:
+                    raise RuntimeError(f"{method}: {reply['error']}")
+                return reply.get("result", {})
+
+    def open(self, url: str) -> None:
+        self.call("Page.navigate", {"url": url}, self.session)
+
+    def screenshot(self) -> bytes:
+        import base64
+        return base64.b64decode(self.call("Page.captureScreenshot", {"format": "png"}, self.session)["data"])
+
+    def close(self) -> None:
+        import os
+        import shutil
+        self.proc.kill()
+        self.proc.wait()
+        for fd in (self._w, self._r):
+            os.close(fd)
+        shutil.rmtree(self.profile, ignore_errors=True)

@@ -1,0 +1,69 @@
+"""The served web viewer renders the torque dashboard in headless Chromium (software WebGL).
+
+Skipped without ``/usr/bin/chromium``. ``ROTORSCOPE_SCREENSHOT=docs/img/rerun_torque.png`` also
+keeps the screenshot (that is how the README's image is made).
+"""
+
+import importlib.util
+import io
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pipeline.replay as replay_module
+from pipeline.cli import main
+from pipeline.rerun_sink import ViewerServer
+from pipeline.testing import write_recording
+from rerun_helpers import RIG, TORQUE_ONLY_RIG, HeadlessChromium, bench_channels, fake_stages, free_port
+
+CHROMIUM = "/usr/bin/chromium"
+DEMO = Path(__file__).parent.parent / "recordings" / "torque_demo.mcap"
+SPEED_BLUE, TORQUE_RED = (31, 119, 180), (214, 39, 40)
+
+
+def pixels_near(png: bytes, rgb, tol: int = 14) -> int:
+    from PIL import Image
+    a = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    return int((np.abs(a - np.array(rgb)).max(axis=2) <= tol).sum())
+
+
+@pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="no /usr/bin/chromium")
+def test_web_viewer_renders_the_torque_dashboard(tmp_path, monkeypatch):
+    real_chain = DEMO.exists() and importlib.util.find_spec("stages.torque.chain") is not None
+    if real_chain:
+        recording = DEMO
+    else:
+        monkeypatch.setattr(replay_module, "build_stages", fake_stages)
+        recording = tmp_path / "bench.mcap"
+        ch = bench_channels(0.5)
+        del ch["/ecs1/code"]
+        write_recording(recording, ch, rig_text=TORQUE_ONLY_RIG)
+    server = ViewerServer("127.0.0.1", free_port(), free_port())
+    browser = None
+    try:
+        assert main(["replay", str(recording), "--out", str(tmp_path / "r.mcap"), "--quiet",
+                     "--rerun-connect", server.grpc_url]) == 0
+        browser = HeadlessChromium(CHROMIUM)
+        browser.open(server.web_url)
+        deadline, png, last = time.monotonic() + 120, b"", None
+        while time.monotonic() < deadline:      # until drawn and still (the viewer ingests slowly)
+            time.sleep(4)
+            png = browser.screenshot()
+            if png == last and pixels_near(png, SPEED_BLUE) > 200:
+                break
+            last = png
+        (tmp_path / "shot.png").write_bytes(png)
+        assert pixels_near(png, SPEED_BLUE) > 200, f"no speed plot drawn; see {tmp_path / 'shot.png'}"
+        if real_chain:
+            assert pixels_near(png, TORQUE_RED) > 200, f"no torque plot drawn; see {tmp_path / 'shot.png'}"
+        keep = os.environ.get("ROTORSCOPE_SCREENSHOT")
+        if keep:
+            shutil.copy(tmp_path / "shot.png", keep)
+    finally:
+        if browser is not None:
+            browser.close()
+        server.stop()
