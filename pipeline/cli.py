@@ -21,6 +21,7 @@ COMMANDS = [
     "pipeline.commands.calibrate_torque",
     "pipeline.commands.simulate_clearance",
     "pipeline.commands.influence",
+    "pipeline.commands.calibrate_clearance",
 ]
 GROUPS = {
     "simulate": "make bench recordings with known truth",

@@ -1,0 +1,92 @@
+"""Calibration of a probe from a calibration recording (seed 001: curves at nominal temperature).
+
+A calibration device steps the clearance; its set-point travels as ``/calibration/clearance_mm``
+(NaN while it moves). The chain's own detection measures C_I and the gap extremes of every
+passage; each plateau of the set-point gives one point of the curves: the mean C_I and the mean
+C_II of the passages inside it (a margin at both ends excluded).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from pipeline import Chunk, EventChunk, Pipeline
+from pipeline.errors import UserError
+from pipeline.mcap_source import McapSource
+from pipeline.rig import ProbeRig, Rig, dump_rig, parse_rig
+
+from .detect import PassageDetector
+from .numbering import BladeNumbering
+
+SETPOINT_TOPIC = "/calibration/clearance_mm"
+MARGIN = 0.1          # fraction of each plateau left out at both ends
+MIN_PASSAGES = 5
+
+
+def plateaus(setpoint: np.ndarray, rate_hz: float, start: int) -> list[tuple[float, float, float]]:
+    """(clearance, t_start_s, t_end_s) of each run of one finite set-point value."""
+    x = np.asarray(setpoint, float)
+    out = []
+    k = 0
+    while k < len(x):
+        if not np.isfinite(x[k]):
+            k += 1
+            continue
+        j = k
+        while j + 1 < len(x) and x[j + 1] == x[k]:
+            j += 1
+        out.append((float(x[k]), (start + k) / rate_hz, (start + j + 1) / rate_hz))
+        k = j + 1
+    return out
+
+
+def measure_curves(recording, probe: ProbeRig) -> dict[str, list[float]]:
+    """The calibration table of ``probe`` measured from ``recording``."""
+    pipe = Pipeline([PassageDetector(probe), BladeNumbering(probe)])
+    topics = [probe.topic] + ([probe.opr_topic] if probe.opr_topic else []) + [SETPOINT_TOPIC]
+    src = McapSource(recording, topics=topics)
+    sp: list[Chunk] = []
+    ev: list[EventChunk] = []
+    for item in src:
+        if item.signal == SETPOINT_TOPIC:
+            sp.append(item)
+            continue
+        ev += [o for o in pipe.push(item) if o.signal.endswith("/delta_code")]
+    ev += [o for o in pipe.finish() if o.signal.endswith("/delta_code")]
+    if not sp:
+        raise UserError(f"{recording}: no {SETPOINT_TOPIC} channel: not a calibration recording")
+    if not ev or not sum(len(e) for e in ev):
+        raise UserError(f"{recording}: no blade passages found on {probe.topic}")
+    t = np.concatenate([e.fields["index"] for e in ev]) / ev[0].rate_hz
+    cb = np.concatenate([e.fields["code_blade"] for e in ev])
+    cg = np.concatenate([e.fields["code_gap"] for e in ev])
+    points: dict[float, list[tuple[float, float]]] = {}
+    for c in sp:
+        for y, t0, t1 in plateaus(c.samples, c.rate_hz, c.start):
+            m = (t1 - t0) * MARGIN
+            sel = (t >= t0 + m) & (t < t1 - m) & np.isfinite(cg)
+            if sel.sum() >= MIN_PASSAGES:
+                points.setdefault(y, []).append((float(cb[sel].mean()), float(cg[sel].mean())))
+    if len(points) < 2:
+        raise UserError(f"{recording}: fewer than two set-points with passages; cannot calibrate")
+    ys = sorted(points)
+    return {"clearance_mm": ys,
+            "code_blade": [round(float(np.mean([p[0] for p in points[y]])), 3) for y in ys],
+            "code_gap": [round(float(np.mean([p[1] for p in points[y]])), 3) for y in ys]}
+
+
+def calibrated_rig(rig: Rig, recording, names: list[str] | None = None) -> str:
+    """Rig TOML with the calibration tables of the named probes (default: all) measured anew."""
+    raw = copy.deepcopy(rig.raw)
+    tables = raw.get("clearance", {}).get("probe", [])
+    chosen = [p for p in rig.probes if names is None or p.name in names]
+    if not chosen:
+        raise UserError(f"no clearance probe {names} in the rig")
+    for probe in chosen:
+        table = next(t for t in tables if t.get("name") == probe.name)
+        table["calibration"] = measure_curves(recording, probe)
+    text = dump_rig(raw)
+    parse_rig(text, "calibrated rig")  # the result must be a valid rig
+    return text

@@ -1,0 +1,31 @@
+"""The plain method, for comparison only: raw sample extremes and the plain code difference.
+
+C_I = the lowest sample within ±``half`` samples of each detected passage, C_II = the highest
+sample between consecutive passages, ΔC = mean of the two adjacent C_II - C_I (eq. 9), and the
+clearance from the calibration's ΔC curve (code_gap - code_blade) by linear interpolation: no
+fit against the noise, no removal of the temperature under-compensation. Offline, vectorised.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.rig import ProbeRig
+
+
+def plain_clearance(code: np.ndarray, index: np.ndarray, probe: ProbeRig, half: int = 3) -> np.ndarray:
+    """Clearance (mm) of each passage at ``index`` (sample positions in ``code``); NaN at the ends."""
+    x = code.astype(np.float64)
+    index = np.asarray(index, np.int64)
+    lo = np.clip(index - half, 0, len(x) - 1)
+    win = lo[:, None] + np.arange(2 * half + 1)[None, :]
+    blade = x[np.clip(win, 0, len(x) - 1)].min(axis=1)
+    gaps = np.maximum.reduceat(x, index)[:-1] if len(index) > 1 else np.empty(0)
+    gap = np.full(len(index), np.nan)
+    gap[1:-1] = 0.5 * (gaps[:-1] + gaps[1:])
+    dc = gap - blade
+    cal = probe.calibration
+    curve = cal.code_gap - cal.code_blade
+    order = np.argsort(curve)
+    y = np.interp(dc, curve[order], cal.clearance_mm[order], left=np.nan, right=np.nan)
+    return y

@@ -1,0 +1,251 @@
+"""The clearance chain against the simulator's truth, on seeds and rotors not used in tuning.
+
+Tuning used seeds 5-10 and 101-105; these tests use 301+ and other rotors, all inside DESIGN.md's
+magnitudes, with the sensor temperature moving a from 0 to 0.05 during each recording.
+"""
+
+import numpy as np
+import pytest
+
+from pipeline import Chunk, EventChunk, Pipeline
+from pipeline.cli import main
+from pipeline.results import load
+from pipeline.rig import parse_rig
+from pipeline.sim.clearance import ClearanceScenario, calibration_curves, score_passages, simulate, write
+from pipeline.sim.eddy_sensor import invert_code
+from pipeline.testing import assert_chunk_invariant
+from stages.clearance import kernels as K
+from stages.clearance.chain import build
+from stages.clearance.detect import PassageDetector
+from stages.clearance.estimate import ClearanceEstimator
+from stages.clearance.numbering import BladeNumbering
+from stages.clearance.plain import plain_clearance
+
+ROTORS = {  # seed: scenario keys; blade passing 3.6-14 kHz, 0.5-2 MHz, clearance 0.4-2.9 mm
+    301: dict(blades=52, pitch_mm=20.0, rpm_start=13000, rpm_end=14000, clearance_start_mm=1.4,
+              clearance_end_mm=0.7, rate_hz=1e6),
+    302: dict(blades=36, pitch_mm=28.0, rpm_start=6000, rpm_end=6500, clearance_start_mm=2.9,
+              clearance_end_mm=2.2, rate_hz=5e5, opr=False),
+    303: dict(blades=72, pitch_mm=18.0, rpm_start=7000, rpm_end=7000, clearance_start_mm=0.9,
+              clearance_end_mm=0.4, closing_tau_s=0.08, rate_hz=2e6, noise_codes=5.0),
+}
+
+
+def run_chain(sim, chunk=65536):
+    """The chain over a simulated recording in memory; returns every output by signal."""
+    probe = parse_rig(sim.rig_text).probes[0]
+    s = sim.scenario
+    pipe = Pipeline(build(probe))
+    out: dict[str, list] = {}
+    for k in range(0, len(sim.code), chunk):
+        items = pipe.push(Chunk(probe.topic, k, s.rate_hz, sim.code[k:k + chunk], "code"))
+        if probe.opr_topic:
+            items += pipe.push(Chunk(probe.opr_topic, k, s.rate_hz, sim.opr[k:k + chunk], "V"))
+        for it in items:
+            out.setdefault(it.signal, []).append(it)
+    for it in pipe.finish():
+        out.setdefault(it.signal, []).append(it)
+    return probe, out
+
+
+def columns(items):
+    return {k: np.concatenate([i.fields[k] for i in items]) for k in items[0].fields}
+
+
+@pytest.fixture(scope="module", params=sorted(ROTORS))
+def scored(request):
+    s = ClearanceScenario(seed=request.param, duration_s=0.25, a_start=0.0, a_end=0.05, **ROTORS[request.param])
+    sim = simulate(s)
+    probe, out = run_chain(sim)
+    res = columns(out[f"/clearance/{probe.name}/passages"])
+    ours = score_passages(res, sim.truth, s.blades)
+    plain = dict(res, clearance_mm=plain_clearance(sim.code, res["index"], probe))
+    return s, sim, out, res, ours, score_passages(plain, sim.truth, s.blades)
+
+
+def test_every_passage_detected_once_and_numbered_without_slips(scored):
+    s, sim, out, res, ours, _ = scored
+    assert ours.extra == 0
+    assert ours.matched >= ours.truth - 2  # the passage that arms the detector, the cut-off last one
+    assert ours.slips == 0
+    if s.opr:
+        assert ours.blade_offset == 0
+        first_pulse = np.flatnonzero(sim.truth["revolution"] >= 0)[0]
+        assert ours.unnumbered <= first_pulse  # only the passages before the first pulse
+    else:
+        assert ours.unnumbered == 0
+
+
+def test_clearance_error_within_15um_rms_and_5um_mean(scored):
+    s, sim, out, res, ours, _ = scored
+    # passages whose clearance leaves the calibrated 0.3-3.0 mm are NaN by design
+    assert ours.valid >= ours.matched - np.sum(sim.truth["clearance_mm"] < 0.3) - 4
+    assert ours.rms_um <= 15.0 and abs(ours.mean_um) <= 5.0, (ours.rms_um, ours.mean_um)
+
+
+def test_plain_method_is_much_worse(scored):
+    *_, ours, plain = scored
+    assert plain.rms_um > 5 * ours.rms_um
+    assert abs(plain.mean_um) > 15.0  # the temperature under-compensation of the plain ΔC
+
+
+def test_temperature_indicator_follows_a(scored):
+    s, sim, out, *_ = scored
+    temp = out["/clearance/ecs1/temperature"]
+    a = np.concatenate([c.samples for c in temp])
+    g = (temp[0].start + np.arange(len(a))) * (s.rate_hz / temp[0].rate_hz) / s.rate_hz  # window end, s
+    truth = np.interp(g - 0.0005, np.arange(len(sim.temperature)) / 1000.0, sim.temperature)
+    ok = np.isfinite(a)
+    assert ok.mean() > 0.9
+    assert np.max(np.abs(a[ok] - truth[ok])) < 0.002
+
+
+def test_per_blade_means_per_block_of_revolutions(scored):
+    s, sim, out, res, ours, _ = scored
+    bm = columns(out["/clearance/ecs1/blade_mean"])
+    if len(bm["blade"]) == 0:
+        pytest.skip("recording shorter than a block of revolutions")
+    assert set(np.unique(bm["blade"])) == set(range(s.blades))
+    assert np.all(bm["revolution"] % 10 == 0)
+
+
+def test_chain_and_each_stage_are_chunk_invariant():
+    s = ClearanceScenario(seed=311, duration_s=0.03, blades=30, pitch_mm=24.0, rpm_start=15000, rpm_end=15000)
+    sim = simulate(s)
+    probe = parse_rig(sim.rig_text).probes[0]
+    inputs = {probe.topic: Chunk(probe.topic, 0, s.rate_hz, sim.code, "code"),
+              probe.opr_topic: Chunk(probe.opr_topic, 0, s.rate_hz, sim.opr, "V")}
+    assert_chunk_invariant(lambda: build(probe), inputs)
+    assert_chunk_invariant(lambda: [PassageDetector(probe)], inputs)
+    # the event stages alone: their input cut into random pieces, empty ones included
+    _, out = run_chain(sim, chunk=len(sim.code))
+    for stage_cls, topic in ((BladeNumbering, "blade_extremes"), (ClearanceEstimator, "delta_code")):
+        whole = columns(out[f"/clearance/ecs1/{topic}"])
+        ev = out[f"/clearance/ecs1/{topic}"][0]
+        ref = _run_events(stage_cls(probe), whole, ev, [len(whole["index"])])
+        rng = np.random.default_rng(1)
+        for _ in range(3):
+            cuts = sorted(rng.integers(0, len(whole["index"]) + 1, 15).tolist()) + [len(whole["index"])]
+            got = _run_events(stage_cls(probe), whole, ev, cuts)
+            for sig in ref:
+                for col in ref[sig]:
+                    assert np.array_equal(ref[sig][col], got[sig][col], equal_nan=True), (sig, col)
+
+
+def _run_events(stage, cols, like: EventChunk, cuts):
+    out: dict[str, list] = {}
+    lo = 0
+    for hi in cuts:
+        part = {k: v[lo:hi] for k, v in cols.items()}
+        stop = int(cols["index"][hi]) if hi < len(cols["index"]) else like.stop
+        for item in stage.process(EventChunk(like.signal, part, like.rate_hz, stop, like.kind, like.origin_ns)):
+            out.setdefault(item.signal, []).append(item)
+        lo = hi
+    res = {}
+    for sig, items in out.items():
+        if isinstance(items[0], EventChunk):
+            res[sig] = columns(items)
+        else:
+            res[sig] = {"samples": np.concatenate([i.samples for i in items]), "start": np.array([items[0].start])}
+    return res
+
+
+def test_numbering_survives_missed_and_doubled_detections():
+    period, n_blades = 80.0, 12
+    pos = 1000.0 + period * np.arange(60)
+    keep = np.ones(60, bool)
+    keep[[17, 40, 41]] = False                      # three missed passages
+    p = np.sort(np.r_[pos[keep], pos[25] + 3.0])     # and a doubled one
+    nan = np.full(len(p), np.nan)
+    blade, rev, ok = K.number_kernel(p, nan, nan, nan, n_blades, False, 0.5, K.new_numbering_state())
+    truth = np.round((p - 1000.0) / period).astype(int)
+    assert ok.sum() == len(p) - 1 and not ok[np.searchsorted(p, pos[25] + 3.0)]
+    assert np.array_equal(blade[ok], truth[ok] % n_blades)
+    assert np.array_equal(rev[ok], truth[ok] // n_blades)
+    # with the once-per-revolution pulse half a pitch before blade 0
+    ref = 1000.0 - period / 2 + period * n_blades * ((p - 1000.0 + period / 2) // (period * n_blades))
+    cnt = 1 + (p - 1000.0 + period / 2) // (period * n_blades)
+    blade, rev, ok = K.number_kernel(p, ref, np.full(len(p), period * n_blades), cnt, n_blades, True, 0.5,
+                                     K.new_numbering_state())
+    assert np.array_equal(blade[ok], truth[ok] % n_blades) and np.array_equal(rev[ok], truth[ok] // n_blades)
+
+
+def test_circuit_inversion_kernel_matches_the_model():
+    c = np.array([-100.0, 0.0, 8000.0, 30000.0])
+    assert np.allclose([K.invert_circuit(v, 0.0186, 4.5e5) for v in c], invert_code(c, 0.0186, 4.5e5), rtol=1e-13)
+
+
+def test_outside_the_calibration_clearance_is_nan_and_flagged():
+    s = ClearanceScenario(seed=312, duration_s=0.05, blades=40, pitch_mm=24.0, clearance_start_mm=3.4,
+                          clearance_end_mm=3.4, opr=False)
+    probe, out = run_chain(simulate(s))
+    res = columns(out["/clearance/ecs1/passages"])
+    assert len(res["index"]) > 50
+    assert np.all(np.isnan(res["clearance_mm"]))
+    assert np.all(res["flags"] & K.FLAG_OUT_OF_RANGE)
+
+
+@pytest.mark.parametrize("opr", [True, False])
+def test_gaps_in_the_recording_cause_no_numbering_slip(tmp_path, opr):
+    s = ClearanceScenario(seed=313, duration_s=0.2, blades=44, pitch_mm=22.0, rpm_start=11000, rpm_end=11500,
+                          opr=opr, gaps_s=[[0.05, 0.0031], [0.12, 0.0007]])
+    sim = simulate(s)
+    path = tmp_path / "gaps.mcap"
+    write(sim, path)
+    assert main(["replay", str(path), "--out", str(tmp_path / "res.mcap"), "--quiet", "--chunk-ms", "7"]) == 0
+    _, tables = load(tmp_path / "res.mcap")
+    res = dict(tables["/clearance/ecs1/passages"])
+    res["index"] = np.round(res.pop("t_ns") * s.rate_hz / 1e9).astype(np.int64)
+    sc = score_passages(res, sim.truth, s.blades)
+    assert sc.slips == 0 and sc.extra == 0
+    lost = np.sum(~sim.keep[sim.truth["index"]])
+    assert sc.matched >= sc.truth - lost - 8  # a few passages at each gap edge
+    assert sc.rms_um <= 15.0
+
+
+def test_simulate_then_replay_end_to_end(tmp_path):
+    rec, res = tmp_path / "rec.mcap", tmp_path / "res.mcap"
+    assert main(["simulate", "clearance", "--out", str(rec), "--seed", "321", "--duration", "0.2",
+                 "--blades", "56", "--pitch", "19", "--rpm", "12500", "--clearance", "1.1",
+                 "--clearance-end", "0.9"]) == 0
+    assert main(["replay", str(rec), "--out", str(res), "--quiet"]) == 0
+    signals, tables = load(rec)
+    truth = dict(tables["/truth/ecs1/passages"])
+    _, out = load(res)
+    got = dict(out["/clearance/ecs1/passages"])
+    for t in (truth, got):
+        t["index"] = np.round(t.pop("t_ns") * 1e6 / 1e9).astype(np.int64)
+    sc = score_passages(got, truth, 56)
+    assert sc.matched >= sc.truth - 2 and sc.extra == 0 and sc.slips == 0
+    assert sc.rms_um <= 15.0 and abs(sc.mean_um) <= 5.0
+    for topic in ("baseline", "threshold", "temperature"):
+        assert f"/clearance/ecs1/{topic}" in _
+    for topic in ("blade_extremes", "gap_extremes", "delta_code", "blade_mean"):
+        assert f"/clearance/ecs1/{topic}" in out
+
+
+def test_calibrate_command_measures_the_model_curves(tmp_path):
+    rec, rig = tmp_path / "cal.mcap", tmp_path / "rig.toml"
+    assert main(["simulate", "clearance", "--calibration", "--out", str(rec), "--seed", "331",
+                 "--blades", "50", "--pitch", "21", "--rpm", "4000"]) == 0
+    assert main(["calibrate", "clearance", str(rec), "--out", str(rig)]) == 0
+    probe = parse_rig(rig.read_text()).probes[0]
+    cal = probe.calibration
+    model = calibration_curves(ClearanceScenario(blades=50, pitch_mm=21.0))
+    y = np.asarray(model["clearance_mm"])
+    d, k = probe.ld_over_l0, probe.circuit_gain_codes
+
+    def dq(gap, blade):
+        return invert_code(np.asarray(gap), d, k) - invert_code(np.asarray(blade), d, k)
+
+    m = np.interp(cal.clearance_mm, y, dq(model["code_gap"], model["code_blade"]))
+    slope = np.gradient(dq(model["code_gap"], model["code_blade"]), y)
+    err_um = 1000 * (dq(cal.code_gap, cal.code_blade) - m) / np.interp(cal.clearance_mm, y, slope)
+    assert len(cal.clearance_mm) >= 25
+    assert np.max(np.abs(err_um)) < 3.0
+
+
+def test_calibrate_rejects_a_bench_recording(tmp_path):
+    rec = tmp_path / "bench.mcap"
+    write(simulate(ClearanceScenario(seed=332, duration_s=0.02)), rec)
+    assert main(["calibrate", "clearance", str(rec), "--out", str(tmp_path / "r.toml")]) == 2
