@@ -70,7 +70,7 @@ class _Body:
     """Sequential little-endian reads from a record body, raising :class:`Damaged` past its end."""
 
     def __init__(self, data, pos: int = 0, end: int | None = None):
-        self.data, self.pos = data, pos
+        self.data, self.pos = memoryview(data), pos
         self.end = len(data) if end is None else end
 
     def take(self, n: int):

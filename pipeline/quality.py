@@ -24,6 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _numba_cache  # noqa: F401  (before numba)
+from numba import njit
+
 from .chunk import index_to_ns
 from .diagnostics import Coalescer
 
@@ -40,6 +43,58 @@ class QualityConfig:
     merge_s: float = 0.1   # problems of one kind closer than this are reported as one
 
 
+NONFINITE, FLAT, CLIPPED = 1, 2, 3
+
+
+@njit(cache=True)
+def quality_kernel(buf, n_held, integer, flat_len, clip_run, final, carry, full_scale, flags):
+    """One pass over ``buf`` (``n_held`` samples held back last time, then new ones).
+
+    Sets ``flags`` (NONFINITE for NaN/Inf, which become NaN in ``buf``; FLAT; CLIPPED) and
+    updates ``carry`` = [value and length of a long run already released, highest, lowest].
+    Returns how many samples may be released: all but a trailing run of identical values still
+    shorter than ``flat_len`` (all of them if ``final``).
+    """
+    n = len(buf)
+    for k in range(n_held, n):
+        if not np.isfinite(buf[k]):
+            buf[k] = np.nan
+            flags[k] = NONFINITE
+    i = 0
+    while i < n:
+        v = buf[i]
+        j = i + 1
+        while j < n and buf[j] == v:
+            j += 1
+        if v != v:          # NaN: a run of its own, never held back
+            i = j
+            continue
+        total = j - i
+        if i == 0 and v == carry[0]:
+            total += int(carry[1])
+        if j == n and not final:
+            if total < flat_len:
+                carry[0], carry[1] = np.nan, 0.0
+                return i
+            carry[0], carry[1] = v, total
+        carry[2] = max(carry[2], v)
+        carry[3] = min(carry[3], v)
+        mark = 0
+        if total >= flat_len:
+            mark = FLAT
+        elif total >= clip_run:
+            if integer:
+                for f in full_scale:
+                    if v == f:
+                        mark = CLIPPED
+            elif v == carry[2] or v == carry[3]:
+                mark = CLIPPED
+        if mark:
+            flags[i:j] = mark
+        i = j
+    return n
+
+
 class QualityCheck:
     """The checks for one channel; :meth:`push` contiguous samples, :meth:`flush` at a gap or the end."""
 
@@ -51,80 +106,43 @@ class QualityCheck:
         self.dtype = np.dtype(np.float64) if self.integer else np.dtype(dtype)
         self.flat_len = max(config.flat_min_samples, math.ceil(config.flat_s * rate_hz))
         self.merge = max(1, round(config.merge_s * rate_hz))
-        self.held = np.empty(0, self.dtype)
+        self.held = np.empty(0, self.dtype)   # the last run, until it ends or is long enough
         self.held_start = 0
-        self.run_value = np.nan   # value of a long run already released (still going on)
-        self.run_released = 0
-        self.hi, self.lo = -np.inf, np.inf
+        # value and length of a long run already released (still going on), highest, lowest
+        self.carry = np.array([np.nan, 0.0, -np.inf, np.inf])
 
     def push(self, start: int, x: np.ndarray) -> tuple[int, np.ndarray]:
         """Check ``x`` (first sample at ``start``); return the samples released ``(start, array)``."""
-        x = np.array(x, dtype=self.dtype)
-        bad = ~np.isfinite(x)
-        if bad.any():
-            x[bad] = np.nan
-            self._report_runs("nonfinite", start, bad, "NaN/Inf")
         if not len(self.held):
             self.held_start = start
-        buf = np.concatenate([self.held, x]) if len(self.held) else x
-        base = self.held_start
-        if not len(buf):
-            return base, buf
-        starts = np.flatnonzero(buf[1:] != buf[:-1]) + 1
-        starts = np.r_[0, starts]
-        lengths = np.diff(np.r_[starts, len(buf)])
-        total = lengths.copy()
-        if buf[0] == self.run_value:
-            total[0] += self.run_released
-        if total[-1] >= self.flat_len:      # a long run at the end: call it now, keep its value
-            n_eval = len(starts)
-            self.run_value, self.run_released = buf[-1], int(total[-1])
-            self.held = np.empty(0, self.dtype)
-        else:                                # hold the last run back until it ends
-            n_eval = len(starts) - 1
-            self.run_value, self.run_released = np.nan, 0
-            self.held = buf[starts[-1]:].copy()
-            self.held_start = base + int(starts[-1])
-        released = int(starts[n_eval]) if n_eval < len(starts) else len(buf)
-        out = buf[:released]
-        self._mark(base, out, starts[:n_eval], lengths[:n_eval], total[:n_eval])
-        return base, out
+        buf = np.concatenate([self.held, x.astype(self.dtype)]) if len(self.held) \
+            else np.array(x, dtype=self.dtype)
+        return self._run(buf, final=False)
 
     def flush(self) -> tuple[int, np.ndarray]:
         """Release what is held back (a gap or the end closes the last run)."""
-        out, base = self.held, self.held_start
-        self.held = np.empty(0, self.dtype)
-        self.held_start = base + len(out)
-        if len(out):
-            starts, lengths = np.array([0]), np.array([len(out)])
-            self._mark(base, out, starts, lengths, lengths)
-        self.run_value, self.run_released = np.nan, 0
+        out = self._run(self.held, final=True)
+        self.carry[0], self.carry[1] = np.nan, 0.0
         self.coalescer.flush(self.topic)
-        return base, out
+        return out
 
-    def _mark(self, base: int, buf: np.ndarray, starts, lengths, total) -> None:
-        if not len(buf):
-            return
-        values = buf[starts]
-        finite = np.isfinite(values)
-        flat = finite & (total >= self.flat_len)
-        if self.integer:
-            clip = finite & ~flat & (total >= self.config.clip_run) & np.isin(values, _FULL_SCALE)
-        else:
-            hi = np.fmax.accumulate(np.r_[self.hi, buf])[1:]
-            lo = np.fmin.accumulate(np.r_[self.lo, buf])[1:]
-            last = starts + lengths - 1
-            clip = (finite & ~flat & (total >= self.config.clip_run)
-                    & ((values == hi[last]) | (values == lo[last])))
-        with np.errstate(invalid="ignore"):
-            if len(buf) and np.isfinite(buf).any():
-                self.hi, self.lo = max(self.hi, np.nanmax(buf)), min(self.lo, np.nanmin(buf))
-        for kind, sel, what in (("flat", flat, "identical samples"),
-                                ("clipped", clip, "samples at the extreme value")):
-            if sel.any():
-                mask = np.repeat(sel, lengths)
-                self._report_runs(kind, base, mask, what, values=np.repeat(values, lengths))
-                buf[mask] = np.nan
+    def _run(self, buf: np.ndarray, final: bool) -> tuple[int, np.ndarray]:
+        base = self.held_start
+        flags = np.zeros(len(buf), np.int8)
+        n = quality_kernel(buf, len(self.held), self.integer, self.flat_len, self.config.clip_run,
+                           final, self.carry, _FULL_SCALE, flags)
+        self.held = buf[n:].copy()
+        self.held_start = base + n
+        out, flags = buf[:n], flags[:n]
+        if flags.any():
+            for code, kind, what in ((NONFINITE, "nonfinite", "NaN/Inf"),
+                                     (FLAT, "flat", "identical samples"),
+                                     (CLIPPED, "clipped", "samples at the extreme value")):
+                mask = flags == code
+                if mask.any():
+                    self._report_runs(kind, base, mask, what, None if code == NONFINITE else out)
+            out[flags >= FLAT] = np.nan
+        return base, out
 
     def _report_runs(self, kind: str, base: int, mask: np.ndarray, what: str, values=None) -> None:
         """Report the runs of ``mask`` (merged when closer than ``merge_s``)."""
@@ -136,9 +154,9 @@ class QualityCheck:
             n = int(np.sum(ge - gs))
             t0 = index_to_ns(self.origin_ns, base + a, self.rate_hz)
             dur = index_to_ns(self.origin_ns, base + b, self.rate_hz) - t0
-            v = "" if values is None else f" (value {values[a]:g})"
+            v = "" if values is None else f" (value {float(values[a]):g})"
             self.coalescer.add(kind, self.topic, t0, dur, n, lambda k, m, d, what=what, v=v:
                                f"{m} {what}{v} over {d:.6f} s: delivered as NaN")
 
 
-__all__ = ["QualityCheck", "QualityConfig"]
+__all__ = ["QualityCheck", "QualityConfig", "quality_kernel"]

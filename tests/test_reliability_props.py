@@ -58,7 +58,7 @@ def test_rig_mutations_raise_only_rig_error(mutations):
     for path, value in mutations:
         node = doc
         for k in path[:-1]:
-            ok = k in node if isinstance(node, dict) else isinstance(node, list) and k < len(node)
+            ok = (k in node) if isinstance(node, dict) else isinstance(k, int) and k < len(node)
             node = node[k] if ok else None
             if not isinstance(node, (dict, list)):
                 break
