@@ -51,8 +51,8 @@ def simulated(tmp_path_factory, bench, name):
 
 
 MISSED_B = pytest.mark.xfail(strict=True, reason=(
-    "target missed on bench B (95 Hz, 1 % damping, start 10 % high): the tracker settles low; "
-    "frequency locked only ~15 % of the time after 0.5 s, stiffness median error ~5 % (docs/torque.md)"))
+    "target missed on bench B (95 Hz, 1 % damping, start 10 % high): frequency median error "
+    "1.4 % after 0.5 s (1.2 % during the stiffness fall), stiffness 2.9 %, torque 2.9 % (docs/torque.md)"))
 
 
 @pytest.fixture(scope="module", params=[BENCH_A, BENCH_B], ids=["A", "B"])

@@ -51,8 +51,6 @@ def test_simulate_then_replay_scores_against_truth(replayed):
     assert np.isfinite(f).mean() > 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="target missed on this bench (230 Hz, 1.1 % damping): "
-                   "torque median error ~2.5 % (frequency ~1.2 %), see docs/torque.md")
 def test_replayed_torque_within_2_percent(replayed):
     r, truth = replayed
     tq = r["/torque/torque"][600:] / truth["/truth/torque"][600:] - 1

@@ -33,7 +33,7 @@ def build(torque_rig: TorqueRig) -> list[Stage]:
         stages.append(FrequencyTracker(
             f"/torque/{name}/vibration", f"/torque/tracker/{name}", f_min_hz=tr.f_min_hz,
             f_max_hz=tr.f_max_hz, f_init_hz=tr.f_start_hz, output_rate_hz=out_rate,
-            **{k: float(tex[k]) for k in ("delta_rel", "bandwidth_rel", "gain", "search_gain", "step_s", "envelope_s", "lock_step", "power_share") if k in tex}))
+            **{k: float(tex[k]) for k in ("delta_rel", "bandwidth_rel", "gain", "search_gain", "search_when", "step_s", "envelope_s", "lock_step", "power_share") if k in tex}))
     stages.append(PhaseDifference("/torque/gearbox/carrier", "/torque/turbine/carrier",
                                   teeth=r.teeth, psi0=r.phase_offset_rad, output_rate_hz=out_rate,
                                   speed_min_rpm=float(ex.get("speed_min_rpm", 1500.0)),

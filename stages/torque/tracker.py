@@ -3,14 +3,20 @@
 Three resonant filters (eq. 18) centred at Ω = ν−Δ, ν, ν+Δ. Each is the pole pair of
 x'' + k_Φ·x' + Ω²·x = k_Φ·u discretised impulse-invariantly and kept as its positive-frequency
 pole: z ← r·e^{iΩT}·z + (1−r)·u with r = e^{−k_Φ·T/2}, so that 2|z| is the filter's envelope x̄
-(unit gain at resonance). On a fixed grid of samples (every ``step`` samples of the global index)
-the centre moves by eq. 20 with the envelope difference of eq. 19 normalised by the envelope sum,
-ν ← ν + a·Δ·(x̄3 − x̄1)/(x̄3 + x̄1), which makes the step independent of the vibration amplitude
-(that varies by up to 90 %), and ν is clamped to [f_min, f_max]. Δ and k_Φ are fixed fractions of ν.
+(unit gain at resonance); the envelopes' squares are smoothed over ``envelope_s``.
+
+On a fixed grid of samples (every ``step_s`` of the global index) the centre moves by eq. 20,
+ν ← ν + a·Δ·m, where m is the envelope difference x̄3 − x̄1 (eq. 19) turned into an offset in
+units of Δ by the curvature of the three envelopes (a Newton step: 1/x̄² of a resonance line is
+a parabola in Ω, whose vertex is the line centre), limited to ±1. The ratio makes the step
+independent of the vibration amplitude (which varies by up to 90 %). While the middle filter is
+persistently not the largest (the smoothed share of non-centred steps above ``search_when``),
+ν searches: full steps of ``search_gain``·Δ towards the larger outer envelope. ν is clamped to
+[f_min, f_max]; Δ and k_Φ are fixed fractions of ν (``delta_rel``, ``bandwidth_rel``).
 
 Lock (the paper's |u − x2'| ≤ ε, normalised): the middle filter holds a large share of the input
-power (x̄2² ≥ ``power_share``·2·mean(u²)), its envelope is the largest of the three, the smoothed
-|normalised step| is small, and ν is not at a clamp.
+power (x̄2² ≥ ``power_share``·2·mean(u²)), its envelope is the largest of the three, the share of
+non-centred steps is below ``lock_step``, and ν is not at a clamp.
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ def _centre_step(p1, p2, p3):
     parabola in Ω, whose vertex is the line's centre. The step is that vertex's offset (a
     Newton step on the envelope difference of eq. 19, whose curvature normalises away the
     vibration amplitude), limited to ±1; if the middle filter is not the peak, one full Δ
-    towards the larger outer envelope (the search of fig. 4).
+    towards the larger outer envelope (the search of fig. 4), reported as not centred.
     """
     y1, y2, y3 = 1.0 / p1, 1.0 / p2, 1.0 / p3
     curv = y1 - 2.0 * y2 + y3
@@ -49,7 +55,8 @@ def _centre_step(p1, p2, p3):
 
 @njit(cache=True)
 def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_rel, bw_rel, gain,
-                   search_gain, r_lock, power_share, ema_step, ema_power, ema_env, settle_n):
+                   search_gain, search_when, r_lock, power_share, ema_step, ema_power, ema_env,
+                   settle_n):
     """Run the three filters over ``u`` (from index ``start``); update ν on the step grid.
 
     Returns, on the output grid (``index % out_period == 0``): the envelopes x̄1, x̄2, x̄3, ν (Hz)
@@ -96,7 +103,7 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
         if i % step == 0 and st[SETTLE] == 0 and st[P1] > 0.0 and st[P2] > 0.0 and st[P3] > 0.0:
             move, centred = _centre_step(st[P1], st[P2], st[P3])
             st[EMA_R] += ema_step * ((0.0 if centred else 1.0) - st[EMA_R])
-            a = gain if centred else search_gain
+            a = search_gain if st[EMA_R] > search_when else gain
             nu = min(max(nu + a * delta_rel * nu * move, f_min), f_max)  # eq. 20 and the clamp
             st[NU] = nu
             for q in range(3):
@@ -122,14 +129,15 @@ class FrequencyTracker(Stage):
 
     def __init__(self, vibration: str, prefix: str, *, f_min_hz: float, f_max_hz: float,
                  f_init_hz: float, output_rate_hz: float, delta_rel: float = 0.05,
-                 bandwidth_rel: float = 0.05, gain: float = 0.02, search_gain: float = 0.1,
-                 step_s: float = 0.005, envelope_s: float = 0.06, lock_step: float = 0.2,
+                 bandwidth_rel: float = 0.05, gain: float = 0.016, search_gain: float = 0.1,
+                 search_when: float = 0.8, step_s: float = 0.005, envelope_s: float = 0.04,
+                 lock_step: float = 0.2,
                  power_share: float = 0.25):
         self.inputs = (vibration,)
         self.outputs = tuple(f"{prefix}/{n}" for n in ("env_low", "env_mid", "env_high", "nu", "lock"))
         self.f_min, self.f_max, self.out_rate = f_min_hz, f_max_hz, output_rate_hz
         self.delta_rel, self.bw_rel, self.gain, self.step_s = delta_rel, bandwidth_rel, gain, step_s
-        self.search_gain, self.envelope_s = search_gain, envelope_s
+        self.search_gain, self.search_when, self.envelope_s = search_gain, search_when, envelope_s
         self.r_lock, self.power_share = lock_step, power_share
         self.st = np.array([f_init_hz, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
         self.z = np.zeros((3, 2))
@@ -162,7 +170,7 @@ class FrequencyTracker(Stage):
         env, nu, lock = tracker_kernel(
             chunk.samples.astype(np.float64), chunk.start, self.step, self.out_period, self.st,
             self.z, 1.0 / self.rate, self.f_min, self.f_max, self.delta_rel, self.bw_rel,
-            self.gain, self.search_gain, self.r_lock, self.power_share, self.ema_step,
+            self.gain, self.search_gain, self.search_when, self.r_lock, self.power_share, self.ema_step,
             self.ema_power, self.ema_env, self.settle_n)
         first, _ = grid_range(chunk.start, chunk.stop, self.out_period)
         r = self.rate / self.out_period
