@@ -197,7 +197,7 @@ def wait_for(progress, p, t_s):
 
 def test_sigkill_leaves_results_readable_up_to_the_last_second(tmp_path):
     p, progress, x = start_slow_replay(tmp_path)
-    wait_for(progress, p, 12.0)
+    wait_for(progress, p, 12.85)   # just before a whole second: the worst case
     p.send_signal(signal.SIGKILL)
     p.wait(30)
     done = processed_s(progress)

@@ -37,6 +37,8 @@ def run(args) -> int:
         print(f"  {c['topic']:<34} {c['schema']:<26} {rate:>11} {c.get('unit', ''):<8} "
               f"{_dtype(c.get('dtype', '')):<5} {c['samples']:>10} {c['messages']:>6} "
               f"{c.get('start_s', 0.0):>8.3f} {c.get('duration_s', 0.0):>8.3f} {gap_txt}")
+    for p in d.get("diagnostics", []):
+        print(f"  problem {p['kind']}: {p['topic'] or '(file)'} at {p['time_s']:.6f} s: {p['detail']}")
     for name, size in d["attachments"].items():
         print(f"  attachment {name}: {size} bytes")
     for name, meta in d["metadata"].items():
