@@ -264,10 +264,12 @@ def write(sim: Simulated, path: str | Path, *, compression: str = "zstd", comman
     s = sim.scenario
     rate = s.rate_hz
     block = 65536
+    span_s = block / rate
+    tr = sim.truth
+    n = len(sim.code)
     with McapSink(path, rig_text=sim.rig_text, command=command, compression=compression,
-                  max_samples=block, max_span_s=1.0) as sink:
-        n = len(sim.code)
-        for k in range(0, n, block):
+                  max_samples=block, max_span_s=span_s) as sink:
+        for k in range(0, n, block):  # in time order: signals, then the truth of the same stretch
             sl = slice(k, min(n, k + block))
             keep = sim.keep[sl]
             runs = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(np.int8), [0]])))
@@ -275,16 +277,18 @@ def write(sim: Simulated, path: str | Path, *, compression: str = "zstd", comman
                 sink.write(Chunk(f"/{s.probe}/code", k + lo, rate, sim.code[k + lo:k + hi], "code", s.t0_ns))
                 if sim.opr is not None:
                     sink.write(Chunk("/opr/raw", k + lo, rate, sim.opr[k + lo:k + hi], "V", s.t0_ns))
-        if sim.setpoint is not None:
-            sink.write(Chunk("/calibration/clearance_mm", 0, SETPOINT_RATE_HZ, sim.setpoint, "mm", s.t0_ns))
-        if sim.truth:
-            tr = sim.truth
-            sink.write(Chunk(f"/truth/{s.probe}/temperature", 0, TRUTH_TEMP_RATE_HZ, sim.temperature, "", s.t0_ns))
-            for k in range(0, len(tr["index"]), 4096):
-                sl = slice(k, k + 4096)
-                sink.write(EventChunk(f"/truth/{s.probe}/passages",
-                                      {c: tr[c][sl] for c in ("index", "blade", "revolution", "clearance_mm")},
-                                      rate, int(tr["index"][sl][-1]) + 1, "BladePassages", s.t0_ns, "mm"))
+            for topic, x, r, unit in ((f"/truth/{s.probe}/temperature", sim.temperature if tr else None,
+                                       TRUTH_TEMP_RATE_HZ, ""),
+                                      ("/calibration/clearance_mm", sim.setpoint, SETPOINT_RATE_HZ, "mm")):
+                if x is not None:
+                    j0, j1 = (int(np.ceil(v * r / rate)) for v in (sl.start, sl.stop))
+                    sink.write(Chunk(topic, j0, r, x[j0:j1], unit, s.t0_ns))
+            if tr:
+                m = (tr["index"] >= sl.start) & (tr["index"] < sl.stop)
+                if m.any():
+                    sink.write(EventChunk(f"/truth/{s.probe}/passages",
+                                          {c: tr[c][m] for c in ("index", "blade", "revolution", "clearance_mm")},
+                                          rate, int(tr["index"][m][-1]) + 1, "BladePassages", s.t0_ns, "mm"))
 
 
 @dataclass

@@ -60,8 +60,8 @@ def measure_curves(recording, probe: ProbeRig) -> dict[str, list[float]]:
     if not ev or not sum(len(e) for e in ev):
         raise UserError(f"{recording}: no blade passages found on {probe.topic}")
     t = np.concatenate([e.fields["index"] for e in ev]) / ev[0].rate_hz
-    cb = np.concatenate([e.fields["code_blade"] for e in ev])
-    cg = np.concatenate([e.fields["code_gap"] for e in ev])
+    cb = np.concatenate([e.fields["c_blade"] for e in ev])
+    cg = np.concatenate([e.fields["c_gap"] for e in ev])
     points: dict[float, list[tuple[float, float]]] = {}
     for c in sp:
         for y, t0, t1 in plateaus(c.samples, c.rate_hz, c.start):

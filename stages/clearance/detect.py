@@ -17,8 +17,8 @@ RING = 1 << 14
 class PassageDetector(Stage):
     """``/<probe>/code`` (and the once-per-revolution channel, if the rig names one) ->
 
-    ``/clearance/<p>/blade_extremes`` (one event per blade passage: fitted C_I, the fitted gap
-    extremes before and after it), ``/clearance/<p>/gap_extremes`` (fitted C_II of each gap),
+    ``/clearance/<p>/blade_extremes`` (one event per blade passage: the fitted C_I; in memory
+    also the fitted gap extremes before and after it and the once-per-revolution reference), ``/clearance/<p>/gap_extremes`` (fitted C_II of each gap),
     ``/clearance/<p>/baseline`` and ``/clearance/<p>/threshold`` (the gap maximum the thresholds
     refer to and the current threshold: blade entry in a gap, blade exit in a blade; sampled at
     10 kHz on the global sample grid).
@@ -47,7 +47,7 @@ class PassageDetector(Stage):
             gap_mean = np.where(np.isnan(gb), ga, np.where(np.isnan(ga), gb, 0.5 * (gb + ga)))
         blades = EventChunk(self.outputs[0], {
             "index": bev[:, K.B_INDEX].astype(np.int64), "code_blade": bev[:, K.B_CODE].copy(),
-            "code_gap": gap_mean, "frac": bev[:, K.B_FRAC].copy(), "gap_before": gb.copy(),
+            "gap_mean": gap_mean, "frac": bev[:, K.B_FRAC].copy(), "gap_before": gb.copy(),
             "gap_after": ga.copy(), "flags": bev[:, K.B_FLAGS].astype(np.int64),
             "opr_ref": bev[:, K.B_OPR_REF].copy(), "opr_period": bev[:, K.B_OPR_T].copy(),
             "opr_count": bev[:, K.B_OPR_N].copy()}, rate, int(wm), "BladePassages", org, "code")
@@ -57,6 +57,6 @@ class PassageDetector(Stage):
         if len(dec):
             s0 = int(dec[0, 0]) // self.decim
             r = rate / self.decim
-            out.append(Chunk(self.outputs[2], s0, r, dec[:, 1].copy(), "code", org))
-            out.append(Chunk(self.outputs[3], s0, r, dec[:, 2].copy(), "code", org))
+            out.append(Chunk(self.outputs[2], s0, r, dec[:, 1].astype(np.float32), "code", org))
+            out.append(Chunk(self.outputs[3], s0, r, dec[:, 2].astype(np.float32), "code", org))
         return out

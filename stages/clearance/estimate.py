@@ -62,14 +62,14 @@ class ClearanceEstimator(Stage):
             flags = f["flags"] | K.FLAG_NO_CALIBRATION
         else:
             bp, coef, cal_y, cal_lii = self.cal
-            y, qgap, fl = K.clearance_kernel(f["code_blade"], f["gap_before"], f["gap_after"],
+            y, qgap, fl = K.clearance_kernel(f["c_blade"], f["gap_before"], f["gap_after"],
                                              self.d, self.k, bp, coef)
             a = qgap + np.interp(y, cal_y, cal_lii)
             flags = f["flags"] | fl
         org, rate = ev.origin_ns, ev.rate_hz
         passages = EventChunk(self.outputs[0], {
             "index": f["index"], "blade": f["blade"], "revolution": f["revolution"],
-            "code_blade": f["code_blade"], "code_gap": f["code_gap"], "delta_code": f["delta_code"],
+            "code_blade": f["c_blade"], "code_gap": f["c_gap"], "delta_code": f["delta_code"],
             "clearance_mm": y, "flags": flags}, rate, ev.stop, "BladePassages", org, "mm")
         out = [passages]
         g, am = K.window_mean_kernel(f["index"], a, self.decim, ev.stop, self.win)

@@ -33,8 +33,10 @@ class BladeNumbering(Stage):
         blade, rev, keep = K.number_kernel(pos, f["opr_ref"], f["opr_period"], f["opr_count"],
                                            self.blades, self.use_opr, self.offset, self.state)
         flags = f["flags"] | np.where(blade < 0, K.FLAG_UNNUMBERED, 0)
-        cols = {"index": f["index"], "blade": blade, "revolution": rev, "code_blade": f["code_blade"],
-                "code_gap": f["code_gap"], "delta_code": f["code_gap"] - f["code_blade"],
-                "gap_before": f["gap_before"], "gap_after": f["gap_after"], "flags": flags}
+        # in the file: t_ns, blade, revolution, delta_code; the codes travel on in memory only
+        cols = {"index": f["index"], "blade": blade, "revolution": rev,
+                "delta_code": f["gap_mean"] - f["code_blade"], "c_blade": f["code_blade"],
+                "c_gap": f["gap_mean"], "gap_before": f["gap_before"], "gap_after": f["gap_after"],
+                "flags": flags}
         return [EventChunk(self.outputs[0], {k: v[keep] for k, v in cols.items()}, ev.rate_hz, ev.stop,
                            "BladePassages", ev.origin_ns, "code")]
