@@ -27,6 +27,8 @@ from .diagnostics import DIAGNOSTIC_SCHEMA, DIAGNOSTIC_SCHEMA_NAME, DIAGNOSTICS_
 from .mcap_source import RIG_ATTACHMENT
 from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK
 
+#: a topic not written for this long (recording time) no longer holds back the flushes
+STALE_S = 2.0
 COMPRESSION = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}
 
 
@@ -112,18 +114,27 @@ class McapSink:
         self._sync(b.end_ns, item.origin_ns)
 
     def complete_ns(self) -> int | None:
-        """Recording time up to which every sample topic written so far is complete."""
-        ends = [b.end_ns for b in self._buffers.values() if b.end_ns is not None]
-        return min(ends) if ends else self.written_ns
+        """Recording time up to which every sample topic being written is complete.
+
+        Topics lag one another by the chains' latencies; one not written for ``STALE_S`` of
+        recording (it ended) no longer counts.
+        """
+        if self.written_ns is None:
+            return None
+        active = [b.end_ns for b in self._buffers.values()
+                  if b.end_ns is not None and b.end_ns >= self.written_ns - STALE_S * NS_PER_S]
+        return min(active) if active else self.written_ns
 
     def _sync(self, t_ns: int, origin_ns: int) -> None:
-        """Put everything on disk each time the recording time written passes a whole second."""
+        """Put everything on disk each time the topics being written complete a whole second
+        (:meth:`complete_ns`), and at the latest when the fastest is two seconds ahead of the disk.
+        """
         self.written_ns = t_ns if self.written_ns is None else max(self.written_ns, t_ns)
-        s = (t_ns - origin_ns) // NS_PER_S
+        s = (self.complete_ns() - origin_ns) // NS_PER_S
         if self._synced_s is None:
             self._synced_s = s
-        elif s > self._synced_s:
-            self._synced_s = s
+        elif s > self._synced_s or (self.written_ns - origin_ns) // NS_PER_S > self._synced_s + 1:
+            self._synced_s = max(s, self._synced_s + 1)
             self._writer.flush()
 
     def write_diagnostic(self, d: Diagnostic, origin_ns: int | None) -> None:

@@ -231,3 +231,58 @@ def test_sigint_finishes_the_file_and_says_up_to_when(tmp_path):
     f1, f2 = np.concatenate(got["/f1"]), np.concatenate(got["/f2"])
     assert 5.5 <= complete <= min(len(f1), len(f2)) / 2000.0 and src.diagnostics == []
     assert np.array_equal(f1, sosfilt(butter(2, 0.1, output="sos"), x)[:len(f1)])
+
+
+SCENARIO = """seed = 11
+duration_s = 6.0
+sample_rate_hz = 50000.0
+truth_rate_hz = 1000.0
+teeth = 40
+speed_rpm = 10000.0
+natural_frequency_hz = 120.0
+damping_ratio = 0.01
+design_torque_nm = 10000.0
+torque_nm = [[0.0, 10000.0]]
+mount_phase_rad = 0.5
+f_min_hz = 60.0
+f_max_hz = 200.0
+f_init_hz = 130.0
+"""
+
+
+@pytest.mark.skipif(not (ROOT / "stages" / "torque" / "chain.py").exists(), reason="no torque chain")
+def test_sigkill_of_a_real_torque_replay(tmp_path):
+    (tmp_path / "s.toml").write_text(SCENARIO)
+    rec = tmp_path / "sim.mcap"
+    assert cli("simulate", "torque", "--scenario", tmp_path / "s.toml", "--out", rec).returncode == 0
+    assert cli("replay", rec, "--out", tmp_path / "full.mcap", "--quiet").returncode == 0
+    log = tmp_path / "stderr.txt"
+    with open(log, "w") as err:
+        p = subprocess.Popen([sys.executable, "-m", "pipeline", "replay", str(rec), "--realtime",
+                              "--out", str(tmp_path / "res.mcap")], cwd=ROOT, stderr=err)
+        deadline = time.monotonic() + 60
+        done = 0.0
+        while done < 3.3:
+            assert p.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+            lines = [ln for ln in log.read_text().splitlines() if "% " in ln]
+            done = float(lines[-1].split("%")[1].split("/")[0]) if lines else 0.0
+        p.send_signal(signal.SIGKILL)
+        p.wait(30)
+
+    def load(path):
+        src = McapSource(path)
+        got = {}
+        for c in src:
+            got.setdefault(c.signal, []).append(c.samples)
+        return src, {k: np.concatenate(v) for k, v in got.items()}
+
+    src, part = load(tmp_path / "res.mcap")
+    _, full = load(tmp_path / "full.mcap")
+    assert {d.kind for d in src.diagnostics} <= {"unfinished", "truncated"}
+    twist = part["/torque/twist"]
+    on_disk = len(twist) / src.channels["/torque/twist"].rate_hz
+    print(f"real torque replay killed at >= {done:.2f} s processed: {on_disk:.2f} s of /torque/twist on disk")
+    assert done - 2.0 <= on_disk
+    for topic, x in part.items():
+        assert np.array_equal(x, full[topic][:len(x)], equal_nan=True), topic
