@@ -40,7 +40,7 @@ from .errors import UserError
 from .rig import Rig
 
 TIMELINE = "time"
-DEFAULT_BUDGET = 10_000
+DEFAULT_BUDGET = 5_000
 APPLICATION_ID = "rotorscope"
 EVENT_VALUES = ("code_blade", "code_gap", "delta_code", "clearance_mm")
 
@@ -60,45 +60,92 @@ _STEP = {"valid", "lock"}
 
 
 @njit(cache=True)
-def minmax_select(keys, values, last_complete):
-    """Positions of the minimum and maximum (in time order) of each run of equal ``keys``.
+def _open_bucket(st_i, st_f, idx, bucket, v):
+    st_i[0] = (idx // bucket + 1) * bucket      # first grid index past this bucket
+    st_i[1] = -1                                # index of the minimum so far (-1: none)
+    st_i[2] = -1                                # index of the maximum so far
+    st_i[3] = idx                               # first index of the bucket
+    st_i[4] = 1                                 # a bucket is open
+    st_f[0] = np.inf
+    st_f[1] = -np.inf
+    st_f[2] = v
 
-    Runs whose key exceeds ``last_complete`` are not selected (their bucket may still grow).
-    NaNs are ignored; an all-NaN bucket keeps its first sample, so the gap stays visible.
+
+@njit(cache=True)
+def _close_bucket(st_i, st_f, out_idx, out_val, k):
+    """Emit the open bucket's min and max in time order (all NaN: its first sample)."""
+    st_i[4] = 0
+    lo, hi = st_i[1], st_i[2]
+    if lo < 0:
+        out_idx[k], out_val[k] = st_i[3], st_f[2]
+        return k + 1
+    if lo == hi:
+        out_idx[k], out_val[k] = lo, st_f[0]
+        return k + 1
+    if lo < hi:
+        out_idx[k], out_val[k], out_idx[k + 1], out_val[k + 1] = lo, st_f[0], hi, st_f[1]
+    else:
+        out_idx[k], out_val[k], out_idx[k + 1], out_val[k + 1] = hi, st_f[1], lo, st_f[0]
+    return k + 2
+
+
+@njit(cache=True)
+def minmax_regular(x, start, bucket, st_i, st_f, out_idx, out_val):
+    """Min/max decimation of samples ``start, start + 1, …`` into buckets ``index // bucket``.
+
+    The open bucket lives in the state arrays ``st_i`` (int64[5]) and ``st_f`` (float64[3]), so
+    any cutting of the stream gives the same output. Writes the completed buckets' extremes (in
+    time order) to ``out_idx``/``out_val`` and returns how many. NaNs are ignored.
     """
-    out = np.empty(2 * len(keys), dtype=np.int64)
     k = 0
-    i = 0
-    n = len(keys)
-    while i < n and keys[i] <= last_complete:
-        lo = -1
-        hi = -1
-        j = i
-        while j < n and keys[j] == keys[i]:
-            v = values[j]
-            if v == v:
-                if lo < 0 or v < values[lo]:
-                    lo = j
-                if hi < 0 or v > values[hi]:
-                    hi = j
-            j += 1
-        if lo < 0:
-            out[k] = i
-            k += 1
-        elif lo == hi:
-            out[k] = lo
-            k += 1
-        else:
-            out[k] = min(lo, hi)
-            out[k + 1] = max(lo, hi)
-            k += 2
-        i = j
-    return out[:k]
+    j = 0
+    n = len(x)
+    while j < n:
+        idx = start + j
+        if st_i[4] == 0 or idx >= st_i[0]:
+            if st_i[4]:
+                k = _close_bucket(st_i, st_f, out_idx, out_val, k)
+            _open_bucket(st_i, st_f, idx, bucket, x[j])
+        stop = min(n, st_i[0] - start)
+        lo_v, hi_v, lo_i, hi_i = st_f[0], st_f[1], st_i[1], st_i[2]
+        for jj in range(j, stop):
+            v = x[jj]
+            if v < lo_v:
+                lo_v, lo_i = v, start + jj
+            if v > hi_v:
+                hi_v, hi_i = v, start + jj
+        st_f[0], st_f[1], st_i[1], st_i[2] = lo_v, hi_v, lo_i, hi_i
+        j = stop
+    return k
+
+
+@njit(cache=True)
+def minmax_events(x, idx, bucket, st_i, st_f, out_idx, out_val):
+    """:func:`minmax_regular` for samples at irregular, ascending grid indices ``idx``."""
+    k = 0
+    for j in range(len(x)):
+        if st_i[4] == 0 or idx[j] >= st_i[0]:
+            if st_i[4]:
+                k = _close_bucket(st_i, st_f, out_idx, out_val, k)
+            _open_bucket(st_i, st_f, idx[j], bucket, x[j])
+        v = x[j]
+        if v < st_f[0]:
+            st_f[0], st_i[1] = v, idx[j]
+        if v > st_f[1]:
+            st_f[1], st_i[2] = v, idx[j]
+    return k
+
+
+def grid_ns(idx: np.ndarray, rate_hz: float) -> np.ndarray:
+    """:func:`~pipeline.chunk.indices_to_ns` from origin 0; one multiply when the step is whole ns."""
+    if float(rate_hz).is_integer() and NS_PER_S % int(rate_hz) == 0:
+        return idx * (NS_PER_S // int(rate_hz))
+    return indices_to_ns(0, idx, rate_hz)
 
 
 @dataclass
 class _Series:
-    """One logged scalar series: pending samples as (grid index, value) runs, and its decimation."""
+    """One logged scalar series: the samples ready to send, and its decimation state."""
 
     entity: str
     rate_hz: float            # grid of the indices (events: 1 GHz, index = ns since origin)
@@ -108,28 +155,54 @@ class _Series:
     count: int = 0
     sent: int = 0
 
-    def add(self, idx: np.ndarray, val: np.ndarray) -> None:
+    def __post_init__(self):
+        self.st_i, self.st_f = np.zeros(5, np.int64), np.zeros(3, np.float64)
+
+    def _out(self, buckets: int) -> tuple[np.ndarray, np.ndarray]:
+        """Room for the extremes of ``buckets`` closed buckets (two each)."""
+        return np.empty(2 * buckets, np.int64), np.empty(2 * buckets, np.float64)
+
+    def _keep(self, idx: np.ndarray, val: np.ndarray) -> None:
         if len(idx):
             self.idx.append(idx)
             self.val.append(val)
             self.count += len(idx)
 
+    def add_run(self, start: int, x: np.ndarray) -> None:
+        """Samples ``start, start + 1, …`` of the grid."""
+        if not len(x):
+            return
+        if not self.bucket:
+            self._keep(np.arange(start, start + len(x), dtype=np.int64), x.astype(np.float64))
+            return
+        oi, ov = self._out(len(x) // self.bucket + 2)   # the one open before, and each passed
+        k = minmax_regular(x, start, self.bucket, self.st_i, self.st_f, oi, ov)
+        self._keep(oi[:k], ov[:k])
+
+    def add_events(self, idx: np.ndarray, x: np.ndarray) -> None:
+        """Irregular samples at grid indices ``idx`` (ascending)."""
+        if not len(x):
+            return
+        if not self.bucket:
+            self._keep(np.asarray(idx, np.int64), np.asarray(x, np.float64))
+            return
+        oi, ov = self._out(len(x) + 1)                  # events: each may close a bucket
+        k = minmax_events(np.asarray(x, np.float64), np.asarray(idx, np.int64), self.bucket,
+                          self.st_i, self.st_f, oi, ov)
+        self._keep(oi[:k], ov[:k])
+
     def take(self, final: bool) -> tuple[np.ndarray, np.ndarray]:
-        """Everything ready to send (decimated); keep back the bucket that may still grow."""
+        """(grid indices, float64 values) ready to send; ``final`` closes the open bucket."""
+        if final and self.bucket and self.st_i[4]:
+            oi, ov = self._out(1)
+            k = _close_bucket(self.st_i, self.st_f, oi, ov, 0)
+            self._keep(oi[:k], ov[:k])
         if not self.count:
             return np.empty(0, np.int64), np.empty(0)
         idx = self.idx[0] if len(self.idx) == 1 else np.concatenate(self.idx)
         val = self.val[0] if len(self.val) == 1 else np.concatenate(self.val)
         self.idx, self.val, self.count = [], [], 0
-        if not self.bucket:
-            return idx, val
-        keys = idx // self.bucket
-        last = keys[-1] if final else keys[-1] - 1
-        sel = minmax_select(keys, val, last)
-        held = np.searchsorted(keys, last, side="right")
-        if held < len(idx):
-            self.add(idx[held:], val[held:])
-        return idx[sel], val[sel]
+        return idx, val
 
 
 @dataclass
@@ -206,7 +279,7 @@ class RerunSink:
     """
 
     def __init__(self, recording, *, rig: Rig | None = None, source: str | None = None,
-                 command: str | None = None, budget: float = DEFAULT_BUDGET, batch_s: float = 1.0,
+                 command: str | None = None, budget: float = DEFAULT_BUDGET, batch_s: float = 2.0,
                  live: bool = False, live_flush_s: float = 0.25, map_revolutions: int = 256,
                  blueprint: bool = True, max_pending: int = 4_000_000):
         if budget < 0:
@@ -268,7 +341,7 @@ class RerunSink:
         return s
 
     def _add(self, s: _Series, idx: np.ndarray, val: np.ndarray) -> None:
-        s.add(idx, val)
+        s.add_events(idx, val)
         self._pending += len(idx)
 
     # -- the sink protocol --------------------------------------------------------------
@@ -282,10 +355,9 @@ class RerunSink:
             self._write_events(item)
         elif len(item):
             s = self._series(item.signal, item.rate_hz)
-            idx = np.arange(item.start, item.stop, dtype=np.int64)
-            self._add(s, idx, item.samples.astype(np.float64, copy=False))
-            end = indices_to_ns(0, np.array([item.stop], np.int64), item.rate_hz)[0]
-            self._head_ns = max(self._head_ns, int(end))
+            s.add_run(item.start, item.samples)
+            self._pending += len(item)
+            self._head_ns = max(self._head_ns, int(item.stop * (NS_PER_S / item.rate_hz)))
         self._maybe_flush()
 
     def _write_events(self, ev: EventChunk) -> None:
@@ -340,7 +412,7 @@ class RerunSink:
             idx, val = s.take(final)
             if not len(idx):
                 continue
-            ns = indices_to_ns(0, idx, s.rate_hz)
+            ns = grid_ns(idx, s.rate_hz)
             self.rec.send_columns(s.entity, indexes=[rr.TimeColumn(TIMELINE, duration=ns.view("timedelta64[ns]"))],
                                   columns=rr.Scalars.columns(scalars=val))
             s.sent += len(idx)
@@ -584,4 +656,5 @@ class RerunOutput:
 
 
 __all__ = ["DEFAULT_BUDGET", "RerunOutput", "RerunSink", "RerunTargets", "ViewerServer",
-           "add_arguments", "has_display", "minmax_select", "open_recording", "rerun_cli"]
+           "add_arguments", "grid_ns", "has_display", "minmax_events", "minmax_regular", "open_recording",
+           "rerun_cli"]

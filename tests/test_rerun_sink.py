@@ -14,7 +14,7 @@ from pipeline.blueprint import dashboards
 from pipeline.chunk import indices_to_ns
 from pipeline.cli import main
 from pipeline.results import load
-from pipeline.rerun_sink import _Series, minmax_select, rerun_cli
+from pipeline.rerun_sink import _Series, grid_ns, rerun_cli
 from pipeline.rig import parse_rig
 from pipeline.testing import write_recording
 from rerun_helpers import (RIG, TORQUE_ONLY_RIG, bench_channels, fake_stages, free_port,
@@ -105,10 +105,19 @@ def test_dashboards_follow_the_entities():
 
 
 def test_minmax_keeps_extremes_in_time_order():
-    keys = np.array([0, 0, 0, 0, 1, 1, 2, 3, 3, 3])
     vals = np.array([3.0, 9.0, -1.0, 4.0, np.nan, np.nan, 5.0, 2.0, 2.0, 7.0])
-    assert minmax_select(keys, vals, 3).tolist() == [1, 2, 4, 6, 7, 9]
-    assert minmax_select(keys, vals, 1).tolist() == [1, 2, 4]
+    events = np.array([0, 1, 2, 3, 4, 5, 8, 9, 10, 11])          # buckets of 4: 0 0 0 0 1 1 2 2 2 2
+    s = _Series("/e", 1e9, 4)
+    s.add_events(events, vals)
+    idx, val = s.take(False)                                      # the last bucket may still grow
+    assert idx.tolist() == [1, 2, 4] and np.array_equal(val, [9.0, -1.0, np.nan], equal_nan=True)
+    idx, val = s.take(True)
+    assert idx.tolist() == [9, 11] and val.tolist() == [2.0, 7.0]
+    s = _Series("/r", 1000.0, 8)                                  # runs 0-2 and 6-8: a gap
+    s.add_run(0, vals[:3])
+    s.add_run(6, vals[3:6])
+    idx, val = s.take(True)
+    assert idx.tolist() == [1, 2, 8] and np.array_equal(val, [9.0, -1.0, np.nan], equal_nan=True)
 
 
 def test_budget_decimation_is_chunking_invariant_and_keeps_extremes():
@@ -122,7 +131,7 @@ def test_budget_decimation_is_chunking_invariant_and_keeps_extremes():
         out_i, out_v = [], []
         edges = [0, *cuts, len(x)]
         for k, (a, b) in enumerate(zip(edges, edges[1:])):
-            s.add(np.arange(a, b, dtype=np.int64), x[a:b])
+            s.add_run(a, x[a:b])
             if k in flushes:
                 i, v = s.take(False)
                 out_i.append(i), out_v.append(v)
@@ -142,6 +151,25 @@ def test_budget_decimation_is_chunking_invariant_and_keeps_extremes():
     assert np.array_equal(np.sort(val[: 2 * len(buckets)][::2].tolist() + val[: 2 * len(buckets)][1::2].tolist()),
                           np.sort(np.concatenate([buckets.min(1), buckets.max(1)])))
     assert 50.0 in val
+    # the same for irregular samples (events, e.g. blade passages), cut anywhere
+    t = np.cumsum(rng.integers(1, 20, len(x)))
+    ev = []
+    for cuts in ([], sorted(rng.integers(0, len(x), 40).tolist())):
+        s = _Series("/e", 1e9, 500)
+        parts = []
+        for a, b in zip([0, *cuts], [*cuts, len(x)]):
+            s.add_events(t[a:b], x[a:b])
+            parts.append(s.take(False))
+        parts.append(s.take(True))
+        ev.append((np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])))
+    assert np.array_equal(ev[0][0], ev[1][0]) and np.array_equal(ev[0][1], ev[1][1])
+    assert len(np.unique(ev[0][0] // 500)) == len(np.unique(t // 500))   # every bucket shows
+
+
+def test_grid_ns_is_indices_to_ns():
+    idx = np.array([0, 1, 99_999, 100_000, 10**12 + 7], np.int64)
+    for rate in (1000.0, 100_000.0, 3000.0, 1e9, 12_345.6):
+        assert np.array_equal(grid_ns(idx, rate), indices_to_ns(0, idx, rate)), rate
 
 
 def test_budget_limits_high_rate_series_in_the_rrd(recording, tmp_path):
