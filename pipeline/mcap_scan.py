@@ -373,22 +373,23 @@ def time_ordered(groups: Iterable[Group], window: int = REORDER_WINDOW,
     """Messages of ``groups`` in log-time order, for groups displaced by fewer than ``window``.
 
     A group whose bytes repeat one of the last ``window`` groups (same CRC and messages) is a
-    duplicated chunk: ``on_duplicate(group, original)`` and it is dropped. A group starting
-    before the latest time already seen is ``on_reorder(group, latest_ns)``.
+    duplicated chunk: ``on_duplicate(group, original)`` and it is dropped. A group lying wholly
+    before the start of a group stored ahead of it is ``on_reorder(group, latest_start_ns)``
+    (overlapping time ranges, as interleaving writers make, are normal and not reported).
     """
     heap: list[tuple[int, int, Message]] = []
     recent: deque[Group] = deque(maxlen=window)
     serial = 0
-    latest = None
+    latest = None   # the latest group start so far
     for g in groups:
         dup = next((r for r in recent if _same(r, g)), None)
         if dup is not None:
             if on_duplicate:
                 on_duplicate(g, dup)
             continue
-        if latest is not None and g.start_ns < latest and on_reorder:
+        if latest is not None and g.end_ns < latest and on_reorder:
             on_reorder(g, latest)
-        latest = g.end_ns if latest is None else max(latest, g.end_ns)
+        latest = g.start_ns if latest is None else max(latest, g.start_ns)
         recent.append(g)
         for m in g.messages:
             heapq.heappush(heap, (m.log_time, serial, m))

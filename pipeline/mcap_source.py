@@ -258,9 +258,9 @@ class McapSource:
         self._coalesce.flush()
 
     def _reordered(self, g, latest_ns: int) -> None:
-        self._problem("reordered", "", g.start_ns, f"the chunk at byte {g.offset} starts "
-                      f"{(latest_ns - g.start_ns) / NS_PER_S:.6f} s before data stored ahead of it: "
-                      "merged back into time order", g.end_ns - g.start_ns)
+        self._problem("reordered", "", g.start_ns, f"the chunk at byte {g.offset} ends "
+                      f"{(latest_ns - g.end_ns) / NS_PER_S:.6f} s before data stored ahead of it "
+                      "begin: merged back into time order", g.end_ns - g.start_ns)
 
     def _duplicate(self, g, original) -> None:
         self._problem("overlap", "", g.start_ns, f"the chunk at byte {g.offset} repeats the chunk at "

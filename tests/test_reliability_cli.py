@@ -286,3 +286,37 @@ def test_sigkill_of_a_real_torque_replay(tmp_path):
     assert done - 2.0 <= on_disk
     for topic, x in part.items():
         assert np.array_equal(x, full[topic][:len(x)], equal_nan=True), topic
+
+
+def test_each_problem_is_one_stderr_line_and_one_diagnostics_message(tmp_path, monkeypatch, capsys):
+    import pipeline.replay as replay_mod
+    from pipeline.cli import main
+    from pipeline.diagnostics import Diagnostic
+    from stages.iir import SosFilter
+    rng = np.random.default_rng(4)
+    x = rng.standard_normal(20_000)
+    x[3000:3010] = np.inf
+    x[8000:8400] = 0.0                      # a dead input for 40 ms
+    data = write(tmp_path / "ok.mcap", {"/tach1/raw": (1000.0, x), "/tach2/raw": (1000.0, x)},
+                 rig_text=RIG)
+    from _damage import chunks, data_end
+    a, b = chunks(data)[24]                 # the messages at 12.0 s
+    bad = bytearray(data[:data_end(data)])
+    bad[a + 70] ^= 0x55
+    (tmp_path / "bad.mcap").write_bytes(bytes(bad))
+    sos = butter(2, 0.1, output="sos")
+    monkeypatch.setattr(replay_mod, "build_stages", lambda rig: [
+        SosFilter("/tach1/raw", "/f1", sos), SosFilter("/tach2/raw", "/f2", sos)])
+    assert main(["replay", str(tmp_path / "bad.mcap"), "--out", str(tmp_path / "o.mcap"), "--quiet"]) == 0
+    lines = capsys.readouterr().err.splitlines()
+    with open(tmp_path / "o.mcap", "rb") as f:
+        r = make_reader(f)
+        msgs = [Diagnostic.from_json(m.data) for _, _, m in r.iter_messages(topics=["/diagnostics"])]
+        schema = next(s for s in r.get_summary().schemas.values() if s.name == "rotorscope.Diagnostic")
+    assert schema.encoding == "jsonschema"
+    assert sorted(lines) == sorted(d.line(0) for d in msgs)
+    got = sorted((d.kind, d.topic, d.time_s(0)) for d in msgs)
+    assert got == sorted([("nonfinite", "/tach1/raw", 3.0), ("nonfinite", "/tach2/raw", 3.0),
+                          ("flat", "/tach1/raw", 8.0), ("flat", "/tach2/raw", 8.0),
+                          ("corrupt", "", 12.0), ("gap", "/tach1/raw", 12.0),
+                          ("gap", "/tach2/raw", 12.0), ("unfinished", "", 19.5)])
