@@ -104,10 +104,12 @@ def replay(recording: str | Path, *, rig: Rig | str | Path | None = None,
     if raw_sinks:  # they also get the recording's other signals (a simulator's truth)
         inputs = tuple(dict.fromkeys([*inputs, *(t for t, s in probe.available.items()
                                                  if s in (SAMPLE_CHUNK, BLADE_PASSAGES))]))
+    stop = StopOnInterrupt()
     if follow:
         source = FollowSource(recording, topics=inputs, chunk_ms=chunk_ms,
                               on_problem=problems.report, timeout_s=follow_timeout_s,
-                              quality=checked_topics(rig, pipe.source_signals))
+                              quality=checked_topics(rig, pipe.source_signals),
+                              stop=lambda: stop.requested)
     else:
         source = McapSource(recording, topics=inputs, start_s=start_s, end_s=end_s,
                             chunk_ms=chunk_ms, on_problem=problems.report,
@@ -119,7 +121,7 @@ def replay(recording: str | Path, *, rig: Rig | str | Path | None = None,
     n_in = 0
     for d in problems.early:
         problems.report(d)
-    with StopOnInterrupt() as stop:
+    with stop:
         try:
             for item in paced(source) if realtime else source:
                 if item.signal in chain_inputs:

@@ -44,7 +44,11 @@ def test_bad_samples_become_nan_whatever_the_chunking(tmp_path, chunk_ms):
     src = McapSource(tmp_path / "q.mcap", chunk_ms=chunk_ms, quality=["/t"])
     got = {}
     for c in src:
+        if chunk_ms:
+            n = max(1, round(c.rate_hz * chunk_ms / 1000))
+            assert c.start // n == (c.stop - 1) // n       # held-back runs keep the grid
         got.setdefault(c.signal, []).append(c)
+    assert all(a.stop == b.start for a, b in zip(got["/t"], got["/t"][1:]))
     y = np.concatenate([c.samples for c in got["/t"]])
     assert y.dtype == np.float64 and len(y) == len(x)
     assert np.array_equal(np.isnan(y), bad)

@@ -19,10 +19,15 @@ def rec(tmp_path):
 
 
 def read(path, **kw):
+    """Every chunk by topic; each lies within one 100 ms cell of the global grid, in order."""
     src = McapSource(path, chunk_ms=kw.pop("chunk_ms", 100), **kw)
     got = {}
     for c in src:
-        got.setdefault(c.signal, []).append(c)
+        n = round(c.rate_hz * 0.1)
+        assert c.start // n == (c.stop - 1) // n, (c.signal, c.start, c.stop)
+        prev = got.setdefault(c.signal, [])
+        assert not prev or c.start >= prev[-1].stop
+        prev.append(c)
     return src, got
 
 
@@ -30,10 +35,9 @@ def samples(cs):
     return np.concatenate([c.samples for c in cs])
 
 
-def starts_at(cs, index):
-    """The chunk list resumes at ``index`` right after a jump (a gap), and abuts elsewhere."""
-    jumps = [b.start for a, b in zip(cs, cs[1:]) if b.start != a.stop]
-    return jumps
+def starts_at(cs):
+    """Where the chunk list jumps (a gap): the start of each chunk that does not abut."""
+    return [b.start for a, b in zip(cs, cs[1:]) if b.start != a.stop]
 
 
 def kinds(src):
@@ -87,7 +91,7 @@ def test_corrupt_chunk_is_skipped_as_a_gap(rec, indexed):
     assert sorted(seen) == [("/a", 2000, 500), ("/b", 2000, 500)]
     for topic in ("/a", "/b"):
         cs = got[topic]
-        assert starts_at(cs, 2500) == [2500]
+        assert starts_at(cs) == [2500]
         assert np.array_equal(samples(cs), np.r_[x[:2000], x[2500:]].astype(cs[0].samples.dtype))
 
 
@@ -112,7 +116,7 @@ def test_duplicated_chunk_is_dropped(rec):
     src, got = read(d / "d.mcap")
     assert kinds(src) == [("overlap", "", 3.0), ("unfinished", "", 19.5)]
     assert "repeats the chunk" in src.diagnostics[0].detail
-    assert np.array_equal(samples(got["/a"]), x) and starts_at(got["/a"], 0) == []
+    assert np.array_equal(samples(got["/a"]), x) and starts_at(got["/a"]) == []
 
 
 @pytest.mark.parametrize("indexed", [True, False])
@@ -136,7 +140,7 @@ def test_missing_messages_are_gaps_with_time_and_length(tmp_path):
     (g,) = src.diagnostics
     assert (g.kind, g.topic, g.time_s(src.origin_ns), g.samples, g.duration_ns) == \
         ("gap", "/a", 3.0, 2000, 2_000_000_000)
-    assert starts_at(got["/a"], 5000) == [5000]
+    assert starts_at(got["/a"]) == [5000]
 
 
 def test_channel_that_stops_early(tmp_path):
@@ -162,6 +166,6 @@ def test_rate_change_mid_file_drops_those_messages(tmp_path):
     assert rc.samples == 2000 and "2000 Hz instead of 1000 Hz" in rc.detail
     assert src.diagnostics[1].samples == 1000          # 5.0 .. 6.0 s on the 1000 Hz grid
     cs = got["/a"]
-    assert starts_at(cs, 6000) == [6000]
+    assert starts_at(cs) == [6000]
     assert np.array_equal(samples(cs), np.r_[x[:5000], x[7000:]])
     assert np.array_equal(samples(got["/b"]), x)
