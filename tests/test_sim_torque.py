@@ -119,3 +119,15 @@ def test_bad_scenario_is_a_user_error(tmp_path, capsys):
 def test_seed_override_changes_noise_only(tmp_path):
     s = load_scenario(REPO / "recordings" / "torque_demo.scenario.toml", seed=5, duration_s=0.05)
     assert s.seed == 5 and s.duration_s == 0.05 and s.teeth == 40
+
+
+def test_damping_ratio_is_the_modal_damping():
+    """The scenario's damping is that of the torsional mode, propeller loads included."""
+    from pipeline.sim.torque import modal_damping, shaft_damping
+    s = scenario_from_dict(dict(SCENARIO))
+    (i1, i2) = s.gear_ratios
+    wb0 = s.speed_rpm * 2 * math.pi / 60 / (i1 + i2)
+    q1, q2 = (i * s.design_torque_nm / wb0 ** 2 for i in (i1, i2))
+    beta = shaft_damping(s, q1, q2, wb0)
+    assert modal_damping(s, beta, q1, q2, wb0) == pytest.approx(s.damping_ratio, rel=0.02)
+    assert 0 < modal_damping(s, 0.0, q1, q2, wb0) < s.damping_ratio

@@ -22,7 +22,7 @@ from pipeline.errors import UserError
 from pipeline.mcap_sink import McapSink
 from pipeline.rig import dump_rig
 
-from .torque_physics import first_order_lowpass, integrate, sensor_signal
+from .torque_physics import _derivs, first_order_lowpass, integrate, sensor_signal
 
 BLOCK_S = 0.5  # seconds of recording integrated and written at a time
 
@@ -121,17 +121,49 @@ def _profile(points: list, t: np.ndarray) -> np.ndarray:
     return np.interp(t, pts[:, 0], pts[:, 1])
 
 
+def modal_damping(s: TorqueScenario, beta: float, q1: float, q2: float, wb0: float) -> float:
+    """Damping ratio of the torsional mode, linearised at the design point (loads included)."""
+    (jb1, jb2), (i1, i2) = s.inertia_propellers, s.gear_ratios
+    m, c = s.design_torque_nm, s.stiffness0
+    x0 = np.array([m / c, (i1 + i2) * wb0, 0.0, wb0, 0.0, wb0])
+    f0, f1, jac = np.zeros(6), np.zeros(6), np.zeros((6, 6))
+    args = (m, c, beta, s.inertia_turbine, jb1, jb2, i1, i2, q1, q2)
+    _derivs(x0, *args, f0)
+    for j in range(6):
+        h = 1e-6 * max(1.0, abs(x0[j]))
+        x = x0.copy()
+        x[j] += h
+        _derivs(x, *args, f1)
+        jac[:, j] = (f1 - f0) / h
+    ev = np.linalg.eigvals(jac)
+    mode = ev[np.argmax(np.abs(ev.imag))]
+    return float(-mode.real / abs(mode))
+
+
+def shaft_damping(s: TorqueScenario, q1: float, q2: float, wb0: float) -> float:
+    """β such that the torsional mode's damping ratio is ``damping_ratio``.
+
+    The quadratic propeller loads damp the mode too (through the gearbox end); the shaft supplies
+    the rest: 2·ζ_shaft·ω̃ = β·k_J (eq. 11).
+    """
+    zeta_loads = modal_damping(s, 0.0, q1, q2, wb0)
+    if s.damping_ratio <= zeta_loads:
+        raise UserError(f"damping_ratio {s.damping_ratio} is below the propellers' own damping "
+                        f"of the torsional mode ({zeta_loads:.4f})")
+    return 2.0 * (s.damping_ratio - zeta_loads) * 2 * math.pi * s.natural_frequency_hz / s.k_j
+
+
 def simulate(s: TorqueScenario, out: str | Path) -> None:
     """Integrate the scenario and write the recording (sensors, truth, ``rig.toml``)."""
     rng = np.random.default_rng(s.seed)
     fs, n_total = s.sample_rate_hz, int(round(s.duration_s * s.sample_rate_hz))
     (jb1, jb2), (i1, i2) = s.inertia_propellers, s.gear_ratios
     c0, k_j, jt = s.stiffness0, s.k_j, s.inertia_turbine
-    beta = 2.0 * s.damping_ratio * 2 * math.pi * s.natural_frequency_hz / k_j
     js = jt * (i1 * i1 / jb1 + i2 * i2 / jb2)  # eq. 9: x̃1 = −js·x̃2
     w0 = s.speed_rpm * 2 * math.pi / 60.0
     wb0 = w0 / (i1 + i2)
     q1, q2 = i1 * s.design_torque_nm / wb0 ** 2, i2 * s.design_torque_nm / wb0 ** 2
+    beta = shaft_damping(s, q1, q2, wb0)
     m_start = float(_profile(s.torque_nm, np.zeros(1))[0])
     f_start = float(_profile(s.stiffness_factor, np.zeros(1))[0])
     state = np.array([m_start / (c0 * f_start), w0, 0.0, wb0, 0.0, wb0])
