@@ -30,11 +30,14 @@ class Aligner:
     """Buffers several sample inputs and releases equal-length chunks on a common index range.
 
     Samples that have no partner on every input (one sensor starts earlier, or a gap in one
-    input) are dropped; nothing is interpolated.
+    input) are dropped; nothing is interpolated. Sources deliver in time order, so a sample
+    whose partners have not come within ``max_lag_s`` of recording never gets one (that input
+    stopped, or has a long gap): it is dropped then, which bounds the memory held.
     """
 
-    def __init__(self, names: tuple[str, ...]):
+    def __init__(self, names: tuple[str, ...], max_lag_s: float = 10.0):
         self.names = names
+        self.max_lag_s = max_lag_s
         self.pending: dict[str, deque[Chunk]] = {n: deque() for n in names}
 
     def push(self, chunk: Chunk) -> list[tuple[Chunk, ...]]:
@@ -61,6 +64,11 @@ class Aligner:
                     self.pending[n].popleft()
                 else:
                     self.pending[n][0] = c.slice(hi, c.stop)
+        if len(chunk):
+            q = self.pending[chunk.signal]
+            horizon = chunk.stop - int(self.max_lag_s * chunk.rate_hz)
+            while q and q[0].stop <= horizon:
+                q.popleft()
         return out
 
 
