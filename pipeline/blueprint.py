@@ -7,7 +7,8 @@ testable without a viewer; :func:`to_blueprint` turns it into a ``rerun.blueprin
 Tabs: **Torque** (speed; twist; torque with its validity; the tracker's three envelopes; ν against
 its search range; stiffness), **Torque signals** (raw tachometers, carriers, vibration, phase ψ),
 one **Clearance <probe>** tab per probe (raw code with the detected blade and gap extremes as
-points; ΔC; clearance per blade, one series per blade; the blade × revolution clearance map), and
+points, baseline and threshold; ΔC; clearance per blade, one series per blade, with the block
+means as points; the blade × revolution clearance map; sensor temperature a), and
 **Other** for any entity no dashboard claims, so a renamed intermediate is never hidden. A view
 whose entities do not exist is left out, and so is a tab without views (a rig with only torque
 shows only the torque tabs).
@@ -37,10 +38,13 @@ class Tab:
     views: tuple[View, ...]
 
 
-def _present(entities: set[str], wanted: Iterable[str]) -> tuple[str, ...]:
+def _present(entities: set[str], wanted: Iterable) -> tuple[str, ...]:
+    """The wanted entities that exist; a tuple in ``wanted`` is alternatives (the first present)."""
     out = []
     for w in wanted:
-        if w.endswith("/**"):
+        if isinstance(w, tuple):
+            out.extend(next((a for a in (_present(entities, [x]) for x in w) if a), ()))
+        elif w.endswith("/**"):
             base = w[:-3]
             if any(e == base or e.startswith(base + "/") for e in entities):
                 out.append(w)
@@ -56,16 +60,19 @@ def _claimed(pattern: str, entity: str) -> bool:
     return entity == pattern
 
 
-def _tab(name: str, entities: set[str], views: list[tuple[str, list[str], str]]) -> Tab | None:
+def _tab(name: str, entities: set[str], views: list[tuple[str, list, str]],
+         known: list[str]) -> Tab | None:
+    """The views whose entities exist; every wanted pattern goes to ``known`` (not "Other")."""
     built = []
     for view_name, wanted, kind in views:
+        known.extend(x for w in wanted for x in (w if isinstance(w, tuple) else (w,)))
         got = _present(entities, wanted)
         if got:
             built.append(View(view_name, got, kind))
     return Tab(name, tuple(built)) if built else None
 
 
-def torque_tabs(entities: set[str], rig: Rig | None) -> list[Tab]:
+def torque_tabs(entities: set[str], rig: Rig | None, known: list[str]) -> list[Tab]:
     tr = "/torque/tracker"
     dash = _tab("Torque", entities, [
         ("Speed (rad/s)", ["/torque/speed", "/truth/speed"], "series"),
@@ -78,7 +85,7 @@ def torque_tabs(entities: set[str], rig: Rig | None) -> list[Tab]:
          [*(f"{tr}/{s}/nu" for s in SENSORS), "/torque/frequency", "/truth/frequency",
           f"{tr}/search_range/**"], "series"),
         ("Stiffness (N·m/rad)", ["/torque/stiffness", "/truth/stiffness"], "series"),
-    ])
+    ], known)
     raw = {}
     if rig is not None and rig.torque is not None:
         raw = {"gearbox": rig.torque.tach_gearbox, "turbine": rig.torque.tach_turbine}
@@ -87,7 +94,8 @@ def torque_tabs(entities: set[str], rig: Rig | None) -> list[Tab]:
            [*([raw[s]] if s in raw else []), f"/torque/{s}/carrier", f"/torque/{s}/vibration"],
            "series") for s in SENSORS),
         ("Phase difference ψ (rad)", ["/torque/phase"], "series"),
-    ])
+        ("Phase stage flags", ["/torque/phase/flags"], "series"),
+    ], known)
     return [t for t in (dash, signals) if t is not None]
 
 
@@ -101,31 +109,35 @@ def probe_names(entities: set[str], rig: Rig | None) -> list[str]:
     return names
 
 
-def clearance_tab(p: str, entities: set[str], rig: Rig | None) -> Tab | None:
+def clearance_tab(p: str, entities: set[str], rig: Rig | None, known: list[str]) -> Tab | None:
     c, t = f"/clearance/{p}", f"/truth/{p}"
-    raw = [pr.topic for pr in rig.probes if pr.name == p] if rig is not None else []
+    probe = [pr for pr in rig.probes if pr.name == p] if rig is not None else []
+    raw = [pr.topic for pr in probe]
+    opr = [pr.opr_topic for pr in probe if pr.opr_topic]
     return _tab(f"Clearance {p}", entities, [
         ("Raw code with detected blade and gap extremes",
-         [*raw, f"{c}/baseline", f"{c}/threshold", f"{c}/passages/code_blade",
-          f"{c}/passages/code_gap", f"{c}/blade_extremes/**", f"{c}/gap_extremes/**"], "series"),
-        ("ΔC (code)", [f"{c}/delta_code/**", f"{c}/passages/delta_code", f"{t}/passages/delta_code"],
-         "series"),
-        ("Clearance per blade (mm)", [f"{c}/clearance/**", f"{c}/passages/clearance_mm",
-                                      f"{t}/clearance/**", f"{t}/passages/clearance_mm"], "series"),
+         [*raw, f"{c}/baseline", f"{c}/threshold",
+          (f"{c}/blade_extremes/code_blade", f"{c}/passages/code_blade"),
+          (f"{c}/gap_extremes/code_gap", f"{c}/passages/code_gap")], "series"),
+        ("ΔC (code)", [(f"{c}/delta_code/delta_code", f"{c}/passages/delta_code"), f"{c}/delta_code",
+                       f"{c}/blade_mean/delta_code", f"{t}/passages/delta_code"], "series"),
+        ("Clearance per blade (mm)", [f"{c}/clearance/**", f"{c}/blade_mean/clearance_mm",
+                                      f"{t}/clearance/**"], "series"),
         ("Clearance map: blade × revolution (mm)", [f"{c}/clearance_map"], "tensor"),
-        ("Sensor temperature a", [f"{c}/temperature"], "series"),
-    ])
+        ("Truth clearance map (mm)", [f"{t}/clearance_map"], "tensor"),
+        ("Sensor temperature a", [f"{c}/temperature", f"{t}/temperature"], "series"),
+        ("Once-per-revolution (V)", opr, "series"),
+    ], known)
 
 
 def dashboards(entities: Iterable[str], rig: Rig | None = None) -> list[Tab]:
     """The tabs for these entity paths (see the module docstring)."""
-    entities = set(entities)
-    tabs = torque_tabs(entities, rig)
+    entities, claimed = set(entities), []
+    tabs = torque_tabs(entities, rig, claimed)
     for p in probe_names(entities, rig):
-        tab = clearance_tab(p, entities, rig)
+        tab = clearance_tab(p, entities, rig, claimed)
         if tab is not None:
             tabs.append(tab)
-    claimed = [e for tab in tabs for v in tab.views for e in v.entities]
     rest = sorted(e for e in entities
                   if not e.startswith("/__") and not any(_claimed(p, e) for p in claimed))
     groups: dict[str, list[str]] = {}

@@ -4,10 +4,11 @@ Same protocol as :class:`pipeline.mcap_sink.McapSink` (``write(item)``, ``close(
 buffered per entity and sent with ``send_columns`` in batches of about ``batch_s`` of recording
 (more often when ``live``), on the duration timeline ``time``: nanoseconds since the recording
 origin, computed from the integer sample index (:func:`pipeline.chunk.indices_to_ns`). Entity
-paths mirror the topics (``/torque/speed``). A ``BladePassages`` topic ``<base>/passages`` gives
-one point series per value column (``<base>/passages/code_blade`` …), the clearance of each
-blade as its own line (``<base>/clearance/blade_07``; with a ``blade`` column the clearance goes
-there only) and a blade × revolution clearance map
+paths mirror the topics (``/torque/speed``). Each value column of a ``BladePassages`` topic is a
+point series (``/clearance/ecs1/blade_extremes/code_blade``); a topic ``<base>/passages`` with
+``blade`` and ``clearance_mm`` columns also gives the clearance of each blade as its own line
+(``<base>/clearance/blade_07``, instead of one point series). A topic whose rows share instants
+(per-blade block means) is a table, not a time series: it is never decimated and a blade × revolution clearance map
 (``<base>/clearance_map``, a tensor of the last ``map_revolutions`` revolutions).
 
 Display budget: a series faster than ``budget`` samples per second of recording is decimated to
@@ -257,6 +258,8 @@ def _label(entity: str) -> str:
 def _colour(entity: str) -> tuple[int, ...]:
     if entity.startswith("/truth/"):
         return _TRUTH
+    if "/blade_mean/" in entity:
+        return (255, 127, 14)
     last = entity.rsplit("/", 1)[-1]
     if last in _PALETTE:
         return _PALETTE[last]
@@ -291,6 +294,7 @@ class RerunSink:
         self.blueprint, self.max_pending = blueprint, max_pending
         self.series: dict[str, _Series] = {}
         self.maps: dict[str, _ClearanceMap] = {}
+        self._tables: dict[str, bool] = {}
         self.entities: set[str] = set()
         self._tabs = None
         self._origin_ns: int | None = None
@@ -314,13 +318,13 @@ class RerunSink:
     # -- series bookkeeping -------------------------------------------------------------
 
     def _series(self, entity: str, rate_hz: float, *, points: bool = False,
-                colour=None, label: str | None = None) -> _Series:
+                colour=None, label: str | None = None, decimate: bool = True) -> _Series:
         s = self.series.get(entity)
         if s is not None:
             return s
         rr = self.rr
         bucket = 0
-        if self.budget and rate_hz > self.budget:
+        if decimate and self.budget and rate_hz > self.budget:
             bucket = int(np.ceil(2.0 * rate_hz / self.budget))
         s = self.series[entity] = _Series(entity, rate_hz, bucket)
         self.entities.add(entity)
@@ -365,12 +369,16 @@ class RerunSink:
             return
         t = (ev.t_ns - ev.origin_ns).astype(np.int64)
         f = ev.fields
-        per_blade = "blade" in f and "clearance_mm" in f
+        table = self._tables.get(ev.signal)
+        if table is None:  # rows sharing an instant (per-blade block means): a table, not a series
+            table = self._tables[ev.signal] = bool(np.any(np.diff(t) <= 0))
+        per_blade = ev.signal.endswith("/passages") and "blade" in f and "clearance_mm" in f
         for name in EVENT_VALUES:
             if name in f and not (per_blade and name == "clearance_mm"):
-                s = self._series(f"{ev.signal}/{name}", float(NS_PER_S), points=True)
+                s = self._series(f"{ev.signal}/{name}", float(NS_PER_S), points=True,
+                                 decimate=not table)
                 self._add(s, t, np.asarray(f[name], np.float64))
-        base = ev.signal[: -len("/passages")] if ev.signal.endswith("/passages") else ev.signal
+        base = ev.signal[: -len("/passages")]
         if per_blade:
             blade = np.asarray(f["blade"], np.int64)
             mm = np.asarray(f["clearance_mm"], np.float64)
@@ -424,8 +432,10 @@ class RerunSink:
         for base, mp in self.maps.items():
             if mp.dirty:
                 self.rec.set_time(TIMELINE, duration=np.timedelta64(mp.t_ns, "ns"))
-                self.rec.log(f"{base}/clearance_map",
-                             rr.Tensor(mp.data.copy(), dim_names=["blade", "revolution"]))
+                seen = mp.data[np.isfinite(mp.data)]
+                vr = (float(seen.min()), float(seen.max())) if len(seen) else None
+                self.rec.log(f"{base}/clearance_map",   # explicit range: the NaNs would spoil it
+                             rr.Tensor(mp.data.copy(), dim_names=["blade", "revolution"], value_range=vr))
                 self.rec.reset_time()
                 mp.dirty = False
         self._pending = sum(s.count for s in self.series.values())
