@@ -158,7 +158,6 @@ class McapScan:
     channels: dict[int, tuple[str, int]] = field(default_factory=dict)  # id -> (topic, schema id)
     attachments: dict[str, bytes] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    finished: bool = False    # a footer (or data end) was reached
     last_ns: int | None = None  # latest message time read so far
 
     def __post_init__(self):
@@ -209,7 +208,6 @@ class McapScan:
                 pos = nxt
                 continue
             if opcode in (FOOTER, DATA_END):
-                self.finished = True
                 return
             body = self._read(pos + 9, length)
             group = self._record(opcode, body, pos)

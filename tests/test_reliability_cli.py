@@ -1,6 +1,5 @@
 """Bad input ends with one clear line and exit status 2; faults leave a readable results file."""
 
-import os
 import signal
 import subprocess
 import sys
