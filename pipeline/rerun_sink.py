@@ -21,6 +21,7 @@ from __future__ import annotations
 import colorsys
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -520,10 +521,17 @@ def _reachable(host: str, port: int, timeout: float = 2.0) -> bool:
 
 
 def rerun_cli() -> list[str]:
-    """The rerun command line tool that ships with the SDK."""
-    exe = Path(sys.executable).with_name("rerun")
-    return [str(exe)] if exe.exists() else ([shutil.which("rerun")] if shutil.which("rerun")
-                                            else [sys.executable, "-m", "rerun_cli"])
+    """The rerun viewer/server binary that ships with the SDK (not its Python wrapper script,
+    which would leave the binary running when stopped)."""
+    try:
+        import rerun_cli as pkg
+        exe = Path(pkg.__file__).with_name("rerun")
+        if exe.exists():
+            return [str(exe)]
+    except ImportError:
+        pass
+    found = shutil.which("rerun")
+    return [found] if found else [sys.executable, "-m", "rerun_cli"]
 
 
 class ViewerServer:
@@ -543,7 +551,8 @@ class ViewerServer:
         self.proc = subprocess.Popen(
             [*rerun_cli(), "--serve-web", "--bind", bind, "--port", str(grpc_port),
              "--web-viewer-port", str(web_port), "--server-memory-limit", memory_limit],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            start_new_session=True)   # a Ctrl-C at the terminal stops the replay, not the server
         deadline = time.monotonic() + timeout_s
         while not (_reachable(self.host, grpc_port, 0.2) and _reachable(self.host, web_port, 0.2)):
             if self.proc.poll() is not None or time.monotonic() > deadline:
@@ -568,12 +577,13 @@ class ViewerServer:
             pass
 
     def stop(self) -> None:
+        """End the server (its own process group: nothing of it is left behind)."""
         if self.proc.poll() is None:
-            self.proc.terminate()
+            os.killpg(self.proc.pid, signal.SIGTERM)
             try:
                 self.proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
-                self.proc.kill()
+                os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait()
 
 

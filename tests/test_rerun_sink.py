@@ -4,6 +4,7 @@ display budget, and the live path into a headless ``rerun --save`` server."""
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -224,6 +225,11 @@ def test_live_path_into_headless_rerun_save(recording, tmp_path):
         _wait_port(port, server)
         assert main(["replay", str(path), "--out", str(out), "--rerun-budget", "0", "--quiet",
                      "--rerun-connect", f"rerun+http://127.0.0.1:{port}/proxy"]) == 0
+        size, still = -1, 0
+        while still < 5:                         # the server writes what it got: until the file rests
+            time.sleep(0.2)
+            now = saved.stat().st_size if saved.exists() else -1
+            still, size = (still + 1, size) if now == size else (0, now)
     finally:
         server.send_signal(signal.SIGINT)
         try:
@@ -237,3 +243,48 @@ def test_live_path_into_headless_rerun_save(recording, tmp_path):
         assert rows.get(entity) == n, entity
     containers, _ = rrd_blueprint(saved)
     assert "Torque" in containers and "Clearance ecs1" in containers
+
+
+def _listeners(port: int) -> set[str]:
+    """Local addresses listening on ``port`` (IPv4, from /proc/net/tcp)."""
+    out = set()
+    with open("/proc/net/tcp") as f:
+        for line in f.readlines()[1:]:
+            local, state = line.split()[1], line.split()[3]
+            addr, p = local.split(":")
+            if int(p, 16) == port and state == "0A":
+                out.add(".".join(str(int(addr[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+    return out
+
+
+def test_serve_binds_to_localhost_and_stops_at_ctrl_c(recording, tmp_path):
+    import os
+    import sys
+    import urllib.request
+    path, _ = recording
+    grpc, web = free_port(), free_port()
+    launcher = ("import sys, pipeline.replay as r, rerun_helpers as h; r.build_stages = h.fake_stages; "
+                "from pipeline.cli import main; sys.exit(main(sys.argv[1:]))")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen([sys.executable, "-c", launcher, "replay", str(path), "--out", str(tmp_path / "r.mcap"),
+                             "--quiet", "--rerun-serve", "--rerun-port", str(grpc), "--rerun-web-port", str(web)],
+                            stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        lines = []
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            lines.append(line)
+            if "serving at" in line or not line:
+                break
+        assert "serving at" in lines[-1], "".join(lines)
+        assert _listeners(grpc) == {"127.0.0.1"} and _listeners(web) == {"127.0.0.1"}
+        with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=10) as r:
+            assert r.status == 200 and b"<html" in r.read(2000).lower()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+        assert not _listeners(grpc) and not _listeners(web)     # the server went with it
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
