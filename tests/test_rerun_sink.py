@@ -288,3 +288,22 @@ def test_serve_binds_to_localhost_and_stops_at_ctrl_c(recording, tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_rows_sharing_an_instant_are_a_table_not_decimated(tmp_path):
+    from pipeline import EventChunk
+    from pipeline.rerun_sink import RerunSink, RerunTargets, open_recording
+    rec, _ = open_recording(RerunTargets(save=tmp_path / "t.rrd"))
+    sink = RerunSink(rec, budget=10)
+    blocks, blades = 50, 12
+    t = np.repeat(np.arange(blocks, dtype=np.int64) * 1_000_000, blades)    # all blades at once
+    sink.write(EventChunk("/clearance/p1/blade_mean", {
+        "index": t, "blade": np.tile(np.arange(blades), blocks), "clearance_mm": np.random.rand(len(t)),
+        "revolution": np.repeat(np.arange(blocks), blades)}, 1e9, int(t[-1]) + 1))
+    n = 100_000                                          # a passages-rate series is decimated
+    sink.write(EventChunk("/clearance/p1/gap_extremes", {
+        "index": np.arange(n, dtype=np.int64) * 10_000, "code_gap": np.random.rand(n)}, 1e9, n * 10_000))
+    sink.close()
+    rows = rrd_rows(tmp_path / "t.rrd")
+    assert rows["/clearance/p1/blade_mean/clearance_mm"] == blocks * blades
+    assert rows["/clearance/p1/gap_extremes/code_gap"] <= 10 + 2
