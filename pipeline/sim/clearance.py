@@ -207,7 +207,8 @@ def rig_dict(s: ClearanceScenario) -> dict:
     if s.opr:
         probe["opr_topic"] = "/opr/raw"
         probe["opr_blade0_pitches"] = 0.5
-    if s.kind == "bench":
+    if s.kind == "bench":  # what a calibration rig gives: curves and the dip shape (seed 001)
+        probe["dip_shape_exponent"] = round(e.tail_exponent, 4)
         probe["calibration"] = calibration_curves(s)
     return {"clearance": {"probe": [probe]}}
 

@@ -3,7 +3,10 @@
 A calibration device steps the clearance; its set-point travels as ``/calibration/clearance_mm``
 (NaN while it moves). The chain's own detection measures C_I and the gap extremes of every
 passage; each plateau of the set-point gives one point of the curves: the mean C_I and the mean
-C_II of the passages inside it (a margin at both ends excluded).
+C_II of the passages inside it (a margin at both ends excluded). The calibration's slow,
+well-sampled dips also give the exponent ``p`` of the dip shape ``(1 + (z/w)²)^-p``
+(``dip_shape_exponent``), which lets the chain fit the bottom of dips that span only a few
+samples at speed.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import copy
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from pipeline import Chunk, EventChunk, Pipeline
 from pipeline.errors import UserError
@@ -42,17 +46,53 @@ def plateaus(setpoint: np.ndarray, rate_hz: float, start: int) -> list[tuple[flo
     return out
 
 
-def measure_curves(recording, probe: ProbeRig) -> dict[str, list[float]]:
-    """The calibration table of ``probe`` measured from ``recording``."""
+def dip_exponent(code: np.ndarray, start: int, index: np.ndarray, blade: np.ndarray, gap: np.ndarray,
+                 most: int = 60) -> float:
+    """Median exponent p of up to ``most`` dips, each fitted by least squares over the part of
+    it deeper than 40 % of its depth: ``B + B1·t - A·(1 + ((t - t0)/W)²)^-p``."""
+    ps = []
+    pick = np.flatnonzero(np.isfinite(gap))
+    for e in pick[np.linspace(0, len(pick) - 1, min(most, len(pick))).astype(int)] if len(pick) else []:
+        c, depth = index[e] - start, gap[e] - blade[e]
+        lo, hi = c, c
+        level = gap[e] - 0.4 * depth
+        while lo > 0 and code[lo - 1] < level:
+            lo -= 1
+        while hi < len(code) - 1 and code[hi + 1] < level:
+            hi += 1
+        if hi - lo < 12:
+            continue
+        t = np.arange(lo, hi + 1, dtype=float) - c
+        y = code[lo:hi + 1].astype(float)
+        half = 0.5 * (hi - lo)
+
+        def model(v):
+            b, b1, a, t0, w, p = v
+            return b + b1 * t - a * (1 + ((t - t0) / w) ** 2) ** (-p)
+
+        fit = least_squares(lambda v: model(v) - y, [gap[e], 0.0, depth, 0.0, half, 1.0],
+                            bounds=([-np.inf, -np.inf, 0, -half, 1e-3, 0.1], [np.inf, np.inf, np.inf, half, np.inf, 10]))
+        if fit.success:
+            ps.append(fit.x[5])
+    if len(ps) < 5:
+        raise UserError("too few well-sampled dips to measure the dip shape")
+    return float(np.median(ps))
+
+
+def measure_curves(recording, probe: ProbeRig) -> tuple[dict[str, list[float]], float]:
+    """The calibration table of ``probe`` measured from ``recording`` (and its dip exponent)."""
     pipe = Pipeline([PassageDetector(probe), BladeNumbering(probe)])
     topics = [probe.topic] + ([probe.opr_topic] if probe.opr_topic else []) + [SETPOINT_TOPIC]
     src = McapSource(recording, topics=topics)
     sp: list[Chunk] = []
     ev: list[EventChunk] = []
+    code: list[Chunk] = []
     for item in src:
         if item.signal == SETPOINT_TOPIC:
             sp.append(item)
             continue
+        if item.signal == probe.topic:
+            code.append(item)
         ev += [o for o in pipe.push(item) if o.signal.endswith("/delta_code")]
     ev += [o for o in pipe.finish() if o.signal.endswith("/delta_code")]
     if not sp:
@@ -72,9 +112,18 @@ def measure_curves(recording, probe: ProbeRig) -> dict[str, list[float]]:
     if len(points) < 2:
         raise UserError(f"{recording}: fewer than two set-points with passages; cannot calibrate")
     ys = sorted(points)
+    run = [code[0]]  # the first stretch of the code without a gap, for the dip shape
+    for c in code[1:]:
+        if c.start != run[-1].stop:
+            break
+        run.append(c)
+    x = np.concatenate([c.samples for c in run])
+    idx = np.concatenate([e.fields["index"] for e in ev])
+    inside = (idx >= run[0].start + 1) & (idx < run[0].start + len(x) - 1)
+    p = dip_exponent(x, run[0].start, idx[inside], cb[inside], cg[inside])
     return {"clearance_mm": ys,
-            "code_blade": [round(float(np.mean([p[0] for p in points[y]])), 3) for y in ys],
-            "code_gap": [round(float(np.mean([p[1] for p in points[y]])), 3) for y in ys]}
+            "code_blade": [round(float(np.mean([p_[0] for p_ in points[y]])), 3) for y in ys],
+            "code_gap": [round(float(np.mean([p_[1] for p_ in points[y]])), 3) for y in ys]}, round(p, 4)
 
 
 def calibrated_rig(rig: Rig, recording, names: list[str] | None = None) -> str:
@@ -86,7 +135,7 @@ def calibrated_rig(rig: Rig, recording, names: list[str] | None = None) -> str:
         raise UserError(f"no clearance probe {names} in the rig")
     for probe in chosen:
         table = next(t for t in tables if t.get("name") == probe.name)
-        table["calibration"] = measure_curves(recording, probe)
+        table["calibration"], table["dip_shape_exponent"] = measure_curves(recording, probe)
     text = dump_rig(raw)
     parse_rig(text, "calibrated rig")  # the result must be a valid rig
     return text

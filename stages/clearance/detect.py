@@ -29,7 +29,7 @@ class PassageDetector(Stage):
         self.inputs = (probe.topic,) + ((probe.opr_topic,) if probe.opr_topic else ())
         self.outputs = (f"{p}/blade_extremes", f"{p}/gap_extremes", f"{p}/baseline", f"{p}/threshold")
         self.prm = np.array([probe_param(probe, k) for k in (
-            "detect_enter", "detect_exit", "detect_min_dip_codes", "fit_blade_fraction", "fit_gap_fraction", "opr_high_v", "opr_low_v")])
+            "detect_enter", "detect_exit", "detect_min_dip_codes", "fit_blade_fraction", "fit_gap_fraction", "opr_high_v", "opr_low_v", "dip_shape_exponent")])
         self.fs, self.ist = K.new_detector_state()
         self.ring = np.zeros(RING)
         self.decim = 0

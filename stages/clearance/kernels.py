@@ -77,6 +77,112 @@ def fit_parabola(ring, mask, lo, hi, c):
 
 
 @njit(cache=True)
+def solve_in_place(m, r):
+    """Solve m·x = r by Gaussian elimination with partial pivoting; x replaces r (small systems)."""
+    n = len(r)
+    for col in range(n):
+        piv = col
+        for row in range(col + 1, n):
+            if abs(m[row, col]) > abs(m[piv, col]):
+                piv = row
+        if m[piv, col] == 0.0:
+            return False
+        if piv != col:
+            for k in range(n):
+                m[col, k], m[piv, k] = m[piv, k], m[col, k]
+            r[col], r[piv] = r[piv], r[col]
+        for row in range(col + 1, n):
+            f = m[row, col] / m[col, col]
+            for k in range(col, n):
+                m[row, k] -= f * m[col, k]
+            r[row] -= f * r[col]
+    for row in range(n - 1, -1, -1):
+        acc = r[row]
+        for k in range(row + 1, n):
+            acc -= m[row, k] * r[k]
+        r[row] = acc / m[row, row]
+    return True
+
+
+@njit(cache=True)
+def fit_dip(ring, mask, lo, hi, t0, vertex, curvature, base, p, iters):
+    """Least-squares fit of the sensor's dip shape ``B + B1·(t - t0) - A·(1 + ((t - t0)/W)²)^(-p)``
+    over ring[lo..hi] (Gauss-Newton from a parabola's vertex and curvature and the gap level
+    ``base``; B1 takes up a drifting baseline); returns (ok, t0, B - A), the bottom of the dip.
+
+    Where a dip spans only a few samples a parabola is a poor model of its bottom (biased by a
+    fixed fraction of the depth); the shape model is not, given the exponent ``p`` of the probe.
+    """
+    b = base
+    b1 = 0.0
+    a = base - vertex
+    if a <= 0.0 or curvature <= 0.0 or hi - lo < 5:
+        return False, t0, vertex
+    w = math.sqrt(a * p / curvature)
+    jtj = np.empty((5, 5))
+    jtr = np.empty(5)
+    for _ in range(iters):
+        s00 = s01 = s02 = s03 = s04 = s11 = s12 = s13 = s14 = s22 = s23 = s24 = s33 = s34 = s44 = 0.0
+        r0 = r1 = r2 = r3 = r4 = 0.0
+        for j in range(lo, hi + 1):
+            dt = j - t0
+            v = dt / w
+            q = 1.0 + v * v
+            sh = math.exp(-p * math.log(q))
+            g = a * 2.0 * p * v * sh / q / w
+            r = ring[j & mask] - (b + b1 * dt - a * sh)
+            j1, j2, j3 = -sh, -g - b1, -g * v
+            s00 += 1.0
+            s01 += j1
+            s02 += j2
+            s03 += j3
+            s04 += dt
+            s11 += j1 * j1
+            s12 += j1 * j2
+            s13 += j1 * j3
+            s14 += j1 * dt
+            s22 += j2 * j2
+            s23 += j2 * j3
+            s24 += j2 * dt
+            s33 += j3 * j3
+            s34 += j3 * dt
+            s44 += dt * dt
+            r0 += r
+            r1 += j1 * r
+            r2 += j2 * r
+            r3 += j3 * r
+            r4 += dt * r
+        jtj[0, 0], jtj[0, 1], jtj[0, 2], jtj[0, 3], jtj[0, 4] = s00, s01, s02, s03, s04
+        jtj[1, 0], jtj[1, 1], jtj[1, 2], jtj[1, 3], jtj[1, 4] = s01, s11, s12, s13, s14
+        jtj[2, 0], jtj[2, 1], jtj[2, 2], jtj[2, 3], jtj[2, 4] = s02, s12, s22, s23, s24
+        jtj[3, 0], jtj[3, 1], jtj[3, 2], jtj[3, 3], jtj[3, 4] = s03, s13, s23, s33, s34
+        jtj[4, 0], jtj[4, 1], jtj[4, 2], jtj[4, 3], jtj[4, 4] = s04, s14, s24, s34, s44
+        jtr[0], jtr[1], jtr[2], jtr[3], jtr[4] = r0, r1, r2, r3, r4
+        for m in range(5):
+            jtj[m, m] *= 1.0 + 1e-9
+        if not solve_in_place(jtj, jtr):
+            return False, t0, vertex
+        step = jtr
+        b += step[0]
+        a += step[1]
+        t0 += step[2]
+        w += step[3]
+        b1 += step[4]
+        if not (a > 0.0 and w > 0.0 and t0 >= lo - 1.0 and t0 <= hi + 1.0):
+            return False, t0, vertex
+    return True, t0, b - a
+
+
+@njit(cache=True)
+def fit_value_at(ring, mask, lo, hi, t):
+    """Value at ``t`` of the least-squares parabola through ring[lo..hi] (NaN if < 3 samples)."""
+    a, tv, val = fit_parabola(ring, mask, lo, hi, t)
+    if a == 0.0:
+        return np.nan
+    return val + a * tv * tv
+
+
+@njit(cache=True)
 def _extremum(ring, mask, lo, hi, c, cval, sign):
     """Fitted extremum (sign +1: minimum, -1: maximum) over [lo, hi]; falls back to the sample."""
     a, tv, val = fit_parabola(ring, mask, lo, hi, c)
@@ -96,8 +202,9 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
     (hysteresis). Acquisition (at the start, after a gap in the input, or when nothing passed
     for four blade periods) arms once the code has spanned ``prm[2]`` codes. At each blade exit
     a parabola is fitted over ``±prm[3]·width`` samples around the lowest sample (the extreme of
-    noisy samples is biased, the vertex of the fit is not); at each gap end over ``±prm[4]·length``
-    around the highest. A blade event is emitted with the gap extremes on both sides once the gap
+    noisy samples is biased, the vertex of the fit is not), refined by the dip-shape fit
+    :func:`fit_dip` when the probe's exponent ``prm[7]`` is known; at each gap end a parabola over
+    ``±prm[4]·length`` samples gives the code in the middle of the gap (position II). A blade event is emitted with the gap extremes on both sides once the gap
     after it ends. ``opr``: once-per-revolution TTL, rising edges at ``prm[5]`` V with hysteresis
     to ``prm[6]`` V; each blade carries the last edge before it, the revolution period and count.
 
@@ -107,12 +214,13 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
     n = len(x)
     mask = len(ring) - 1
     f_in, f_out, min_span, h_blade, h_gap = prm[0], prm[1], prm[2], prm[3], prm[4]
-    opr_hi, opr_lo = prm[5], prm[6]
+    opr_hi, opr_lo, shape_p = prm[5], prm[6], prm[7]
     nbmax = n // 2 + 2
     bev = np.empty((nbmax, N_BCOLS))
     gev = np.empty((nbmax, 3))
     first_dec = ((start + decim - 1) // decim) * decim
     ndec = 0 if first_dec >= start + n else (start + n - 1 - first_dec) // decim + 1
+    next_dec = first_dec
     dec = np.empty((ndec, 3))
     nb = 0
     ng = 0
@@ -156,11 +264,21 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                 if ist[GAP_FULL]:
                     c = ist[EXT_IDX]
                     h = max(2, int(h_gap * (i - ist[REGION]) + 0.5))
-                    lo = max(c - h, ist[REGION], i - mask)
-                    hi = min(c + h, i - 1)
-                    ok, pos, gval = _extremum(ring, mask, lo, hi, c, fs[EXT_VAL], -1.0)
+                    mid = fs[LAST_POS] + 0.5 * fs[PERIOD]
+                    if fs[PERIOD] > 0 and ist[REGION] + h <= mid <= i - 1 - h:
+                        # the gap's middle, not its extreme: a drifting baseline tilts the flat gap
+                        # and moves its extreme, not the code at its centre (position II)
+                        cm = int(mid + 0.5)
+                        gval = fit_value_at(ring, mask, cm - h, cm + h, mid)
+                        pos = mid
+                        ok = gval == gval
+                    else:
+                        lo = max(c - h, ist[REGION], i - mask)
+                        hi = min(c + h, i - 1)
+                        ok, pos, gval = _extremum(ring, mask, lo, hi, c, fs[EXT_VAL], -1.0)
                     if not ok:
                         gflag = FLAG_GAP_FIT
+                        pos, gval = float(c), fs[EXT_VAL]
                     gi = math.floor(pos + 0.5)
                     gev[ng, 0] = gi
                     gev[ng, 1] = pos - gi
@@ -193,6 +311,14 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                 lo = max(c - h, ist[REGION], i - mask)
                 hi = min(c + h, i)
                 ok, pos, val = _extremum(ring, mask, lo, hi, c, fs[EXT_VAL], 1.0)
+                if ok and shape_p > 0.0:
+                    a2, tv, vv = fit_parabola(ring, mask, lo, hi, c)
+                    hd = max(3, int(0.25 * width + 0.5))
+                    ok2, pos2, val2 = fit_dip(ring, mask, max(c - hd, ist[REGION], i - mask), min(c + hd, i),
+                                              pos, val, a2, fs[TOP], shape_p, 3)
+                    # keep the shape fit only near the parabola's answer (else it did not converge)
+                    if ok2 and abs(pos2 - pos) < 1.0 and abs(val2 - val) < 0.03 * (fs[TOP] - val):
+                        pos, val = pos2, val2
                 flags = int(fs[PB_FLAGS])
                 if not ok:
                     flags |= FLAG_BLADE_FIT
@@ -240,7 +366,8 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
             elif ist[OPR_HIGH] == 1 and o < opr_lo:
                 ist[OPR_HIGH] = 0
             fs[OPR_PREV] = o
-        if i % decim == 0:
+        if i == next_dec:
+            next_dec += decim
             dec[nd, 0] = i
             dec[nd, 1] = fs[EXT_VAL] if mode == IN_GAP else fs[TOP]
             dec[nd, 2] = level

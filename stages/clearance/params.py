@@ -12,7 +12,8 @@ DEFAULTS = {
     "opr_high_v": 3.0,            # once-per-revolution TTL: rising edge above, re-armed below low
     "opr_low_v": 2.0,
     "opr_blade0_pitches": 0.5,    # blade 0 passes this many pitches after the pulse
-    "summary_revolutions": 10,    # per-blade means over blocks of this many revolutions
+    "summary_revolutions": 10,
+    "dip_shape_exponent": 0.0,    # p of the dip shape (1 + (z/w)²)^-p; 0: parabola fit only    # per-blade means over blocks of this many revolutions
 }
 
 

@@ -22,16 +22,20 @@ from pipeline.sim.clearance import ClearanceScenario, score_passages, simulate
 from .chain import build
 from .plain import plain_clearance
 
-ROTORS = {  # the rotors of tests/test_clearance.py, plus two more
+ROTORS = {  # the rotors of tests/test_clearance.py (never used in tuning), plus two more
     301: dict(blades=52, pitch_mm=20.0, rpm_start=13000, rpm_end=14000, clearance_start_mm=1.4,
               clearance_end_mm=0.7, rate_hz=1e6),
     302: dict(blades=36, pitch_mm=28.0, rpm_start=6000, rpm_end=6500, clearance_start_mm=2.9,
               clearance_end_mm=2.2, rate_hz=5e5, opr=False),
     303: dict(blades=72, pitch_mm=18.0, rpm_start=7000, rpm_end=7000, clearance_start_mm=0.9,
               clearance_end_mm=0.4, closing_tau_s=0.08, rate_hz=2e6, noise_codes=5.0),
-    304: dict(blades=24, pitch_mm=30.0, rpm_start=19000, rpm_end=20000, clearance_start_mm=2.0,
+    304: dict(blades=60, pitch_mm=18.0, rpm_start=19500, rpm_end=20000, clearance_start_mm=0.8,
+              clearance_end_mm=0.45, closing_tau_s=0.1, rate_hz=1e6),
+    305: dict(blades=40, pitch_mm=24.0, rpm_start=15000, rpm_end=15000, clearance_start_mm=1.8,
+              clearance_end_mm=0.5, closing_tau_s=0.1, rate_hz=5e5, opr=False),
+    306: dict(blades=24, pitch_mm=30.0, rpm_start=19000, rpm_end=20000, clearance_start_mm=2.0,
               clearance_end_mm=1.0, rate_hz=1e6),
-    305: dict(blades=64, pitch_mm=18.0, rpm_start=15000, rpm_end=15000, clearance_start_mm=2.8,
+    307: dict(blades=64, pitch_mm=18.0, rpm_start=15000, rpm_end=15000, clearance_start_mm=2.8,
               clearance_end_mm=0.5, closing_tau_s=0.1, rate_hz=2e6, opr=False),
 }
 
@@ -117,12 +121,12 @@ def plots(kept, img: Path) -> None:
     ax.set_xlabel("sample index / 1000 (1 MHz: ms)")
     ax.set_ylabel("code")
     ax.set_title("Raw code, gap-relative thresholds and the fitted extremes (seed 301, a rising)")
-    ax.legend(fontsize=7, ncol=3)
+    ax.legend(fontsize=7, ncol=3, loc="upper left", bbox_to_anchor=(0, -0.18))
     fig.savefig(img / "clearance_signal.png", dpi=110)
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4), constrained_layout=True)
-    for ax, seed in zip(axes, (301, 305)):
+    for ax, seed in zip(axes, (301, 307)):
         sim, out, res, ours, plain = kept[seed]
         tt = sim.truth["t_s"][ours.truth_index]
         ax.plot(tt, 1000 * plain.error_mm, ".", ms=1.5, label=f"plain: RMS {plain.rms_um:.0f} µm")
