@@ -79,3 +79,32 @@ def test_without_quality_samples_pass_untouched(tmp_path):
     src = McapSource(tmp_path / "q.mcap")
     y = np.concatenate([c.samples for c in src])
     assert np.array_equal(y, x, equal_nan=True) and src.diagnostics == []
+
+
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                 HealthCheck.function_scoped_fixture])
+@given(st.integers(1, 5000), st.sampled_from([None, 0.7, 13, 250]))
+def test_marking_does_not_depend_on_message_or_chunk_length(tmp_path, message_len, chunk_ms):
+    x, bad = damaged_signal()
+    write(tmp_path / "h.mcap", {"/t": (RATE, x)}, message_len=message_len, chunk_size=1 << 16)
+    src = McapSource(tmp_path / "h.mcap", chunk_ms=chunk_ms, quality=True)
+    y = np.concatenate([c.samples for c in src])
+    assert np.array_equal(np.isnan(y), bad)
+    assert [(d.kind, d.t_ns, d.samples) for d in src.diagnostics] == REFERENCE
+
+
+def _reference():
+    import tempfile
+    from pathlib import Path
+    x, _ = damaged_signal()
+    with tempfile.TemporaryDirectory() as d:
+        write(Path(d) / "r.mcap", {"/t": (RATE, x)}, message_len=len(x))
+        src = McapSource(Path(d) / "r.mcap", quality=True)
+        list(src)
+    return [(d.kind, d.t_ns, d.samples) for d in src.diagnostics]
+
+
+REFERENCE = _reference()

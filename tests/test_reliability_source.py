@@ -19,12 +19,14 @@ def rec(tmp_path):
 
 
 def read(path, **kw):
-    """Every chunk by topic; each lies within one 100 ms cell of the global grid, in order."""
-    src = McapSource(path, chunk_ms=kw.pop("chunk_ms", 100), **kw)
+    """Every chunk by topic; each lies within one ``chunk_ms`` cell of the global grid, in order."""
+    chunk_ms = kw.pop("chunk_ms", 100)
+    src = McapSource(path, chunk_ms=chunk_ms, **kw)
     got = {}
     for c in src:
-        n = round(c.rate_hz * 0.1)
-        assert c.start // n == (c.stop - 1) // n, (c.signal, c.start, c.stop)
+        if chunk_ms:
+            n = max(1, round(c.rate_hz * chunk_ms / 1000))
+            assert c.start // n == (c.stop - 1) // n, (c.signal, c.start, c.stop)
         prev = got.setdefault(c.signal, [])
         assert not prev or c.start >= prev[-1].stop
         prev.append(c)
@@ -169,3 +171,74 @@ def test_rate_change_mid_file_drops_those_messages(tmp_path):
     assert starts_at(cs) == [6000]
     assert np.array_equal(samples(cs), np.r_[x[:5000], x[7000:]])
     assert np.array_equal(samples(got["/b"]), x)
+
+
+def write_messages(path, messages, *, finish=True):
+    """Each (topic, rate, t0_ns, samples) message in its own chunk, in the order given."""
+    from mcap.writer import CompressionType, Writer
+    from pipeline.proto import FILE_DESCRIPTOR_SET, SAMPLE_CHUNK, SampleChunkMsg
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.LZ4, chunk_size=1)
+        w.start()
+        sid = w.register_schema(SAMPLE_CHUNK, "protobuf", FILE_DESCRIPTOR_SET)
+        ids = {}
+        for topic, rate, t0, x in messages:
+            if topic not in ids:
+                ids[topic] = w.register_channel(topic, "protobuf", sid)
+            m = SampleChunkMsg(t0_ns=t0, rate_hz=rate, unit="V")
+            m.samples_f64.extend(x.tolist())
+            w.add_message(ids[topic], t0, m.SerializeToString(), t0)
+        if finish:
+            w.finish()
+
+
+from hypothesis import HealthCheck, event, given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                 HealthCheck.function_scoped_fixture])
+@given(st.data())
+def test_source_delivers_exactly_the_messages_kept(tmp_path, data):
+    """Random message lengths, dropped messages (gaps), duplicated and locally shuffled chunks,
+    finished or not: each channel gets exactly its kept samples, a jump at each dropped run."""
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    topics = {"/a": 1000.0, "/b": 500.0}
+    kept_x, msgs, dropped_runs = {}, [], {}
+    for topic, rate in topics.items():
+        n_msgs = data.draw(st.integers(3, 12))
+        lengths = data.draw(st.lists(st.integers(1, 300), min_size=n_msgs, max_size=n_msgs))
+        drop = {k for k in range(1, n_msgs - 1) if data.draw(st.booleans()) and rng.random() < 0.4}
+        x = rng.standard_normal(sum(lengths))
+        edges = np.r_[0, np.cumsum(lengths)]
+        keep = np.ones(len(x), bool)
+        runs = 0
+        for k in range(n_msgs):
+            a, b = int(edges[k]), int(edges[k + 1])
+            if k in drop:
+                keep[a:b] = False
+                runs += (k - 1) not in drop
+                continue
+            msgs.append((topic, rate, round(a * 1e9 / rate), x[a:b]))
+        kept_x[topic], dropped_runs[topic] = x[keep], runs
+    msgs.sort(key=lambda m: m[2])
+    order = list(range(len(msgs)))
+    for k in range(0, len(order) - 1, 2):          # swap neighbours: out-of-order chunks
+        if data.draw(st.booleans()):
+            order[k], order[k + 1] = order[k + 1], order[k]
+    stored = []
+    for k in order:
+        stored.append(msgs[k])
+        if data.draw(st.booleans()) and rng.random() < 0.2:
+            stored.append(msgs[k])                  # a duplicated chunk
+    finish = data.draw(st.booleans())
+    event(f"dropped runs: {sum(dropped_runs.values()) > 0}, duplicates: {len(stored) > len(msgs)}, "
+          f"swapped: {order != sorted(order)}")
+    write_messages(tmp_path / "p.mcap", stored, finish=finish)
+    src, got = read(tmp_path / "p.mcap", chunk_ms=data.draw(st.sampled_from([None, 7, 100])))
+    for topic in topics:
+        cs = got[topic]
+        assert np.array_equal(samples(cs), kept_x[topic])
+        assert len(starts_at(cs)) == dropped_runs[topic]
+    gaps = {t: sum(1 for d in src.diagnostics if d.kind == "gap" and d.topic == t) for t in topics}
+    assert sum(gaps.values()) >= 1 if any(dropped_runs.values()) else sum(gaps.values()) == 0
+    assert {d.kind for d in src.diagnostics} <= {"gap", "overlap", "reordered", "unfinished", "ended_early"}
