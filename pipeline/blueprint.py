@@ -9,7 +9,8 @@ its search range; stiffness), **Torque signals** (raw tachometers, carriers, vib
 one **Clearance <probe>** tab per probe (raw code with the detected blade and gap extremes as
 points, baseline and threshold; ΔC; clearance per blade, one series per blade, with the block
 means as points; the blade × revolution clearance map; sensor temperature a), and
-**Other** for any entity no dashboard claims, so a renamed intermediate is never hidden. A view
+**Diagnostics** (the problems the source found, as a text log) and **Other** for any entity no
+dashboard claims, so a renamed intermediate is never hidden. A view
 whose entities do not exist is left out, and so is a tab without views (a rig with only torque
 shows only the torque tabs).
 """
@@ -29,7 +30,7 @@ ENVELOPES = ("env_low", "env_mid", "env_high")
 class View:
     name: str
     entities: tuple[str, ...]     # entity paths; "X/**" means X and everything below it
-    kind: str = "series"          # "series" (TimeSeriesView) or "tensor" (TensorView)
+    kind: str = "series"          # "series" (TimeSeriesView), "tensor" (TensorView), "log" (TextLogView)
 
 
 @dataclass(frozen=True)
@@ -138,6 +139,9 @@ def dashboards(entities: Iterable[str], rig: Rig | None = None) -> list[Tab]:
         tab = clearance_tab(p, entities, rig, claimed)
         if tab is not None:
             tabs.append(tab)
+    if "/diagnostics" in entities:
+        tabs.append(Tab("Diagnostics", (View("Problems found in the recording", ("/diagnostics",), "log"),)))
+        claimed.append("/diagnostics")
     rest = sorted(e for e in entities
                   if not e.startswith("/__") and not any(_claimed(p, e) for p in claimed))
     groups: dict[str, list[str]] = {}
@@ -157,7 +161,9 @@ def to_blueprint(tabs: list[Tab]):
         views = []
         for v in tab.views:
             contents = [f"+ {e}" for e in v.entities]
-            if v.kind == "tensor":
+            if v.kind == "log":
+                views.append(rrb.TextLogView(origin=v.entities[0], name=v.name))
+            elif v.kind == "tensor":
                 views.append(rrb.TensorView(origin=v.entities[0], name=v.name,
                                             scalar_mapping=rrb.TensorScalarMapping(colormap="turbo")))
             else:

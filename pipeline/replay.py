@@ -94,8 +94,8 @@ def replay(recording: str | Path, *, rig: Rig | str | Path | None = None,
         all_sinks.append(mcap_sink)
         problems.sinks.append(mcap_sink)
     all_sinks += list(sinks)
-    problems.sinks += [s for s in sinks if hasattr(s, "write_diagnostic")]
     raw_sinks = list(raw_sinks)
+    problems.sinks += [s for s in [*sinks, *raw_sinks] if hasattr(s, "write_diagnostic")]
     if topics:
         all_sinks = [TopicFilter(s, topics) for s in all_sinks]
         raw_sinks = [TopicFilter(s, topics) for s in raw_sinks]

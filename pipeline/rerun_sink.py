@@ -42,6 +42,7 @@ from .errors import UserError
 from .rig import Rig
 
 TIMELINE = "time"
+DIAGNOSTICS = "/diagnostics"
 DEFAULT_BUDGET = 5_000
 APPLICATION_ID = "rotorscope"
 EVENT_VALUES = ("code_blade", "code_gap", "delta_code", "clearance_mm")
@@ -407,6 +408,15 @@ class RerunSink:
                     return p.blades
         mp = self.maps.get(base)
         return max(int(blade.max()) + 1 if len(blade) else 1, mp.blades if mp else 1)
+
+    def write_diagnostic(self, d, origin_ns: int | None) -> None:
+        """A problem the source found (a gap, damage …) as a warning on ``/diagnostics``."""
+        t = max(0, d.t_ns - (origin_ns or 0))
+        where = f"{d.topic}: " if d.topic else ""
+        self.rec.set_time(TIMELINE, duration=np.timedelta64(t, "ns"))
+        self.rec.log(DIAGNOSTICS, self.rr.TextLog(f"{d.kind}: {where}{d.detail}", level="WARN"))
+        self.rec.reset_time()
+        self.entities.add(DIAGNOSTICS)
 
     def _maybe_flush(self) -> None:
         if (self._head_ns - self._flushed_ns >= self.batch_ns or self._pending >= self.max_pending

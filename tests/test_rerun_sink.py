@@ -307,3 +307,15 @@ def test_rows_sharing_an_instant_are_a_table_not_decimated(tmp_path):
     rows = rrd_rows(tmp_path / "t.rrd")
     assert rows["/clearance/p1/blade_mean/clearance_mm"] == blocks * blades
     assert rows["/clearance/p1/gap_extremes/code_gap"] <= 10 + 2
+
+
+def test_problems_of_the_recording_show_as_a_diagnostics_log(tmp_path, monkeypatch):
+    monkeypatch.setattr(replay_module, "build_stages", fake_stages)
+    path, rrd = tmp_path / "gap.mcap", tmp_path / "gap.rrd"
+    ch = bench_channels(0.3)
+    write_recording(path, ch, rig_text=RIG, drop={"/tach1/raw": {5}, "/tach2/raw": {5}})
+    assert main(["replay", str(path), "--out", str(tmp_path / "r.mcap"), "--rerun", str(rrd), "--quiet"]) == 0
+    rows = rrd_rows(rrd)
+    assert rows.get("/diagnostics", 0) >= 1
+    containers, views = rrd_blueprint(rrd)
+    assert "Diagnostics" in containers and "Problems found in the recording" in views
