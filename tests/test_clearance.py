@@ -255,3 +255,21 @@ def test_calibrate_rejects_a_bench_recording(tmp_path):
     rec = tmp_path / "bench.mcap"
     write(simulate(ClearanceScenario(seed=332, duration_s=0.02)), rec)
     assert main(["calibrate", "clearance", str(rec), "--out", str(tmp_path / "r.toml")]) == 2
+
+
+def test_untrusted_samples_give_flagged_nan_not_garbage():
+    s = ClearanceScenario(seed=341, duration_s=0.1, blades=40, pitch_mm=24.0)
+    sim = simulate(s)
+    code = sim.code.astype(np.float64)  # what replay delivers after the source's sample checks
+    code[np.random.default_rng(0).integers(0, len(code), 300)] = np.nan
+    sim.code = code
+    probe, out = run_chain(sim)
+    res = columns(out["/clearance/ecs1/passages"])
+    sc = score_passages(res, sim.truth, s.blades)
+    assert sc.matched >= sc.truth - 2 and sc.slips == 0 and sc.extra == 0
+    fit_failed = (res["flags"] & (K.FLAG_BLADE_FIT | K.FLAG_GAP_FIT)) != 0
+    assert fit_failed.sum() > 20 and np.all(np.isnan(res["clearance_mm"][fit_failed]))
+    assert sc.rms_um <= 15.0 and abs(sc.mean_um) <= 5.0
+    inputs = {probe.topic: Chunk(probe.topic, 0, s.rate_hz, code[:30000], "code"),
+              probe.opr_topic: Chunk(probe.opr_topic, 0, s.rate_hz, sim.opr[:30000], "V")}
+    assert_chunk_invariant(lambda: build(probe), inputs)

@@ -64,8 +64,9 @@ class ClearanceEstimator(Stage):
             bp, coef, cal_y, cal_lii = self.cal
             y, qgap, fl = K.clearance_kernel(f["c_blade"], f["gap_before"], f["gap_after"],
                                              self.d, self.k, bp, coef)
-            a = qgap + np.interp(y, cal_y, cal_lii)
             flags = f["flags"] | fl
+            y[(flags & (K.FLAG_BLADE_FIT | K.FLAG_GAP_FIT)) != 0] = np.nan  # an extreme not fitted
+            a = qgap + np.interp(y, cal_y, cal_lii)
         org, rate = ev.origin_ns, ev.rate_hz
         passages = EventChunk(self.outputs[0], {
             "index": f["index"], "blade": f["blade"], "revolution": f["revolution"],

@@ -17,7 +17,8 @@ from numba import njit
 # --- detector state: float slots -------------------------------------------------------------
 TOP, BOTTOM, EXT_VAL, PB_VAL, PB_POS, PB_GAP, LAST_GAP, PERIOD, LAST_POS = 0, 1, 2, 3, 4, 5, 6, 7, 8
 E1, E2, E3, C1, C2, C3, OPR_PREV, PB_OPR_REF, PB_OPR_T, PB_OPR_N, PB_WIDTH, PB_FLAGS, DEPTH = range(9, 22)
-N_FSTATE = 22
+LEVEL = 22
+N_FSTATE = 23
 # --- detector state: int slots ---------------------------------------------------------------
 MODE, EXT_IDX, REGION, PENDING, NEXT, GAP_FULL, OPR_HIGH, STARTED = range(8)
 N_ISTATE = 8
@@ -37,7 +38,7 @@ FLAG_NO_CALIBRATION = 64  # the rig has no calibration table: clearance NaN
 
 def new_detector_state():
     f = np.zeros(N_FSTATE)
-    f[[TOP, BOTTOM, PB_GAP, LAST_GAP, LAST_POS, E1, E2, E3, C1, C2, C3]] = np.nan
+    f[[TOP, BOTTOM, PB_GAP, LAST_GAP, LAST_POS, E1, E2, E3, C1, C2, C3, LEVEL]] = np.nan
     i = np.zeros(N_ISTATE, dtype=np.int64)
     return f, i
 
@@ -234,6 +235,16 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
         i = start + k
         v = float(x[k])
         ring[i & mask] = v
+        if i == next_dec:  # the state before sample i, on the global grid
+            next_dec += decim
+            dec[nd, 0] = i
+            dec[nd, 1] = fs[EXT_VAL] if ist[MODE] == IN_GAP else fs[TOP]
+            dec[nd, 2] = fs[LEVEL]
+            nd += 1
+        if has_opr:
+            _opr_sample(fs, ist, float(opr[k]), i, opr_hi, opr_lo)
+        if v != v:  # an untrusted sample (NaN from the source's checks): no state update
+            continue
         if fs[TOP] != fs[TOP]:
             fs[TOP] = v
             fs[BOTTOM] = v
@@ -337,7 +348,8 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                 else:
                     fs[PB_OPR_REF], fs[PB_OPR_T], fs[PB_OPR_N] = np.nan, np.nan, np.nan
                 ist[PENDING] = 1
-                fs[DEPTH] += 0.2 * (fs[TOP] - val - fs[DEPTH])
+                if ok:
+                    fs[DEPTH] += 0.2 * (fs[TOP] - val - fs[DEPTH])
                 if fs[LAST_POS] == fs[LAST_POS]:
                     dt = pos - fs[LAST_POS]
                     if fs[PERIOD] <= 0:
@@ -350,28 +362,7 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                 ist[EXT_IDX] = i
                 fs[EXT_VAL] = v
                 ist[GAP_FULL] = 1
-        if has_opr:
-            o = float(opr[k])
-            if ist[OPR_HIGH] == 0 and o > opr_hi:
-                mid = 0.5 * (opr_hi + opr_lo)
-                prev = fs[OPR_PREV]
-                epos = i - 1 + (mid - prev) / (o - prev) if prev < mid else float(i)
-                count = 1.0
-                if fs[E1] == fs[E1] and fs[E2] == fs[E2]:
-                    count = max(1.0, math.floor((epos - fs[E1]) / (fs[E1] - fs[E2]) + 0.5))
-                fs[E3], fs[E2], fs[C3], fs[C2] = fs[E2], fs[E1], fs[C2], fs[C1]
-                fs[E1] = epos
-                fs[C1] = (fs[C2] if fs[C2] == fs[C2] else 0.0) + count
-                ist[OPR_HIGH] = 1
-            elif ist[OPR_HIGH] == 1 and o < opr_lo:
-                ist[OPR_HIGH] = 0
-            fs[OPR_PREV] = o
-        if i == next_dec:
-            next_dec += decim
-            dec[nd, 0] = i
-            dec[nd, 1] = fs[EXT_VAL] if mode == IN_GAP else fs[TOP]
-            dec[nd, 2] = level
-            nd += 1
+        fs[LEVEL] = level
     if n > 0:
         ist[NEXT] = start + n
     wm = ist[NEXT]
@@ -380,6 +371,30 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
     if ist[PENDING]:
         wm = min(wm, math.floor(fs[PB_POS] + 0.5))
     return bev[:nb], gev[:ng], dec[:nd], wm
+
+
+@njit(cache=True)
+def _opr_sample(fs, ist, o, i, opr_hi, opr_lo):
+    """One once-per-revolution sample: rising edges (sub-sample position) and their count.
+
+    The count advances by the number of revolutions since the last edge (by timing), so edges
+    lost in a gap of the input do not shift the revolution numbers.
+    """
+    if ist[OPR_HIGH] == 0 and o > opr_hi:
+        mid = 0.5 * (opr_hi + opr_lo)
+        prev = fs[OPR_PREV]
+        epos = i - 1 + (mid - prev) / (o - prev) if prev < mid else float(i)
+        count = 1.0
+        if fs[E1] == fs[E1] and fs[E2] == fs[E2]:
+            count = max(1.0, math.floor((epos - fs[E1]) / (fs[E1] - fs[E2]) + 0.5))
+        fs[E3], fs[E2], fs[C3], fs[C2] = fs[E2], fs[E1], fs[C2], fs[C1]
+        fs[E1] = epos
+        fs[C1] = (fs[C2] if fs[C2] == fs[C2] else 0.0) + count
+        ist[OPR_HIGH] = 1
+    elif ist[OPR_HIGH] == 1 and o < opr_lo:
+        ist[OPR_HIGH] = 0
+    if o == o:
+        fs[OPR_PREV] = o
 
 
 @njit(cache=True)
