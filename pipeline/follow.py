@@ -168,10 +168,11 @@ class FollowSource(McapSource):
     def _parse(self, opcode: int, body: bytes) -> list:
         stream = ReadDataStream(BytesIO(body))
         if opcode == Opcode.CHUNK:
-            chunk = McapChunk.read(stream)
-            if self.origin_ns is None and chunk.message_start_time:
-                self.origin_ns = chunk.message_start_time
-            return breakup_chunk(chunk)
+            records = breakup_chunk(McapChunk.read(stream))
+            times = [r.log_time for r in records if isinstance(r, Message)]
+            if self.origin_ns is None and times:
+                self.origin_ns = min(times)
+            return records
         if opcode == Opcode.MESSAGE:
             return [Message.read(stream, len(body))]
         if opcode == Opcode.SCHEMA:

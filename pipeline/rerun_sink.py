@@ -607,6 +607,8 @@ def open_recording(targets: RerunTargets, *, recording_id: str | None = None):
     if targets.spawn and not has_display():
         raise UserError("--rerun-spawn needs a display, but neither DISPLAY nor WAYLAND_DISPLAY is set; "
                         "use --rerun FILE.rrd, --rerun-serve or --rerun-connect URL instead")
+    if targets.save and not Path(targets.save).parent.is_dir():
+        raise UserError(f"{targets.save}: no such folder {Path(targets.save).parent}")
     sinks, server = [], None
     if targets.connect:
         host, port = _host_port(targets.connect)

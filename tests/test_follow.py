@@ -20,7 +20,8 @@ from rerun_helpers import RIG, bench_channels, fake_stages, rrd_rows
 T0_NS = 1_700_000_000_000_000_000
 
 
-def bench_logger(path, channels, *, message_len=1000, pause_s=0.004, finish=True, delay_s=0.0):
+def bench_logger(path, channels, *, message_len=1000, pause_s=0.004, finish=True, delay_s=0.0,
+                 t0_ns=T0_NS):
     """Write ``channels`` the way a logger does: time order, small lz4 chunks, flushed as it goes."""
     def run():
         time.sleep(delay_s)
@@ -34,7 +35,7 @@ def bench_logger(path, channels, *, message_len=1000, pause_s=0.004, finish=True
         for topic, (rate, x, unit) in channels.items():
             step = int(message_len * rate / 50_000)
             for k in range(0, len(x), step):
-                t = T0_NS + round(k * 1e9 / rate)
+                t = t0_ns + round(k * 1e9 / rate)
                 msgs.append((t, topic, encode_samples(t, rate, unit, x[k:k + step])))
         msgs.sort(key=lambda m: m[0])
         for t, topic, data in msgs:
@@ -53,10 +54,11 @@ def chunks_of(src):
     return [(c.signal, c.start, c.samples.copy()) for c in src]
 
 
-def test_follow_reads_a_growing_file_exactly_as_the_finished_one(tmp_path):
+@pytest.mark.parametrize("t0_ns", [T0_NS, 0])
+def test_follow_reads_a_growing_file_exactly_as_the_finished_one(tmp_path, t0_ns):
     path = tmp_path / "growing.mcap"
     ch = bench_channels(0.4)
-    writer = bench_logger(path, ch, delay_s=0.2)       # the file does not exist yet
+    writer = bench_logger(path, ch, delay_s=0.2, t0_ns=t0_ns)   # the file does not exist yet
     src = FollowSource(path, chunk_ms=37, timeout_s=10, poll_s=0.01)
     t0 = time.monotonic()
     got = chunks_of(src)
@@ -66,7 +68,7 @@ def test_follow_reads_a_growing_file_exactly_as_the_finished_one(tmp_path):
     ref = chunks_of(McapSource(path, chunk_ms=37))
     assert [(s, k, len(x)) for s, k, x in got] == [(s, k, len(x)) for s, k, x in ref]
     assert all(np.array_equal(a[2], b[2]) for a, b in zip(got, ref))
-    assert src.origin_ns == T0_NS and src.rig_text == RIG
+    assert src.origin_ns == t0_ns and src.rig_text == RIG
 
 
 def test_follow_stops_after_the_timeout_when_the_logger_dies(tmp_path):
@@ -118,3 +120,14 @@ def test_paced_runs_no_faster_than_the_recording():
     t0 = time.monotonic()
     list(paced(items, speed=100.0))
     assert time.monotonic() - t0 < 0.1
+
+
+def test_follow_of_a_finished_file_starting_at_zero(tmp_path):
+    """All records at once (several chunks per read); a t0 of 0 ns must stay the origin."""
+    path = tmp_path / "done.mcap"
+    bench_logger(path, bench_channels(0.3), pause_s=0.0, t0_ns=0).join()
+    src = FollowSource(path, chunk_ms=50, timeout_s=1)
+    got = chunks_of(src)
+    ref = chunks_of(McapSource(path, chunk_ms=50))
+    assert src.finished and src.origin_ns == 0
+    assert [(s, k, len(x)) for s, k, x in got] == [(s, k, len(x)) for s, k, x in ref]
