@@ -107,68 +107,55 @@ def solve_in_place(m, r):
 
 @njit(cache=True)
 def fit_dip(ring, mask, lo, hi, t0, vertex, curvature, base, p, iters):
-    """Least-squares fit of the sensor's dip shape ``B + B1·(t - t0) - A·(1 + ((t - t0)/W)²)^(-p)``
-    over ring[lo..hi] (Gauss-Newton from a parabola's vertex and curvature and the gap level
-    ``base``; B1 takes up a drifting baseline); returns (ok, t0, B - A), the bottom of the dip.
+    """Least-squares fit of the sensor's dip shape ``B - A·(1 + ((t - t0)/W)²)^(-p)`` over
+    ring[lo..hi] (Gauss-Newton from a parabola's vertex and curvature and the gap level
+    ``base``); returns (ok, t0, B - A), the bottom of the dip.
 
     Where a dip spans only a few samples a parabola is a poor model of its bottom (biased by a
     fixed fraction of the depth); the shape model is not, given the exponent ``p`` of the probe.
     """
     b = base
-    b1 = 0.0
     a = base - vertex
-    if a <= 0.0 or curvature <= 0.0 or hi - lo < 5:
+    if a <= 0.0 or curvature <= 0.0 or hi - lo < 4:
         return False, t0, vertex
     w = math.sqrt(a * p / curvature)
-    jtj = np.empty((5, 5))
-    jtr = np.empty(5)
+    m = np.empty((4, 4))
+    r = np.empty(4)
     for _ in range(iters):
-        s00 = s01 = s02 = s03 = s04 = s11 = s12 = s13 = s14 = s22 = s23 = s24 = s33 = s34 = s44 = 0.0
-        r0 = r1 = r2 = r3 = r4 = 0.0
+        s00 = s01 = s02 = s03 = s11 = s12 = s13 = s22 = s23 = s33 = 0.0
+        r0 = r1 = r2 = r3 = 0.0
         for j in range(lo, hi + 1):
-            dt = j - t0
-            v = dt / w
+            v = (j - t0) / w
             q = 1.0 + v * v
             sh = math.exp(-p * math.log(q))
             g = a * 2.0 * p * v * sh / q / w
-            r = ring[j & mask] - (b + b1 * dt - a * sh)
-            j1, j2, j3 = -sh, -g - b1, -g * v
+            e = ring[j & mask] - (b - a * sh)
+            j1, j2, j3 = -sh, -g, -g * v
             s00 += 1.0
             s01 += j1
             s02 += j2
             s03 += j3
-            s04 += dt
             s11 += j1 * j1
             s12 += j1 * j2
             s13 += j1 * j3
-            s14 += j1 * dt
             s22 += j2 * j2
             s23 += j2 * j3
-            s24 += j2 * dt
             s33 += j3 * j3
-            s34 += j3 * dt
-            s44 += dt * dt
-            r0 += r
-            r1 += j1 * r
-            r2 += j2 * r
-            r3 += j3 * r
-            r4 += dt * r
-        jtj[0, 0], jtj[0, 1], jtj[0, 2], jtj[0, 3], jtj[0, 4] = s00, s01, s02, s03, s04
-        jtj[1, 0], jtj[1, 1], jtj[1, 2], jtj[1, 3], jtj[1, 4] = s01, s11, s12, s13, s14
-        jtj[2, 0], jtj[2, 1], jtj[2, 2], jtj[2, 3], jtj[2, 4] = s02, s12, s22, s23, s24
-        jtj[3, 0], jtj[3, 1], jtj[3, 2], jtj[3, 3], jtj[3, 4] = s03, s13, s23, s33, s34
-        jtj[4, 0], jtj[4, 1], jtj[4, 2], jtj[4, 3], jtj[4, 4] = s04, s14, s24, s34, s44
-        jtr[0], jtr[1], jtr[2], jtr[3], jtr[4] = r0, r1, r2, r3, r4
-        for m in range(5):
-            jtj[m, m] *= 1.0 + 1e-9
-        if not solve_in_place(jtj, jtr):
+            r0 += e
+            r1 += j1 * e
+            r2 += j2 * e
+            r3 += j3 * e
+        m[0, 0], m[0, 1], m[0, 2], m[0, 3] = s00, s01, s02, s03
+        m[1, 0], m[1, 1], m[1, 2], m[1, 3] = s01, s11, s12, s13
+        m[2, 0], m[2, 1], m[2, 2], m[2, 3] = s02, s12, s22, s23
+        m[3, 0], m[3, 1], m[3, 2], m[3, 3] = s03, s13, s23, s33
+        r[0], r[1], r[2], r[3] = r0, r1, r2, r3
+        if not solve_in_place(m, r):
             return False, t0, vertex
-        step = jtr
-        b += step[0]
-        a += step[1]
-        t0 += step[2]
-        w += step[3]
-        b1 += step[4]
+        b += r[0]
+        a += r[1]
+        t0 += r[2]
+        w += r[3]
         if not (a > 0.0 and w > 0.0 and t0 >= lo - 1.0 and t0 <= hi + 1.0):
             return False, t0, vertex
     return True, t0, b - a
@@ -222,6 +209,7 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
     first_dec = ((start + decim - 1) // decim) * decim
     ndec = 0 if first_dec >= start + n else (start + n - 1 - first_dec) // decim + 1
     next_dec = first_dec
+    opr_prev = fs[OPR_PREV]
     dec = np.empty((ndec, 3))
     nb = 0
     ng = 0
@@ -242,7 +230,11 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
             dec[nd, 2] = fs[LEVEL]
             nd += 1
         if has_opr:
-            _opr_sample(fs, ist, float(opr[k]), i, opr_hi, opr_lo)
+            o = float(opr[k])
+            if (o > opr_hi and ist[OPR_HIGH] == 0) or (o < opr_lo and ist[OPR_HIGH] == 1):
+                _opr_edge(fs, ist, o, opr_prev, i, opr_hi, opr_lo)
+            if o == o:
+                opr_prev = o
         if v != v:  # an untrusted sample (NaN from the source's checks): no state update
             continue
         if fs[TOP] != fs[TOP]:
@@ -324,7 +316,7 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                 ok, pos, val = _extremum(ring, mask, lo, hi, c, fs[EXT_VAL], 1.0)
                 if ok and shape_p > 0.0:
                     a2, tv, vv = fit_parabola(ring, mask, lo, hi, c)
-                    hd = max(3, int(0.25 * width + 0.5))
+                    hd = max(3, int(0.2 * width + 0.5))
                     ok2, pos2, val2 = fit_dip(ring, mask, max(c - hd, ist[REGION], i - mask), min(c + hd, i),
                                               pos, val, a2, fs[TOP], shape_p, 3)
                     # keep the shape fit only near the parabola's answer (else it did not converge)
@@ -363,6 +355,7 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                 fs[EXT_VAL] = v
                 ist[GAP_FULL] = 1
         fs[LEVEL] = level
+    fs[OPR_PREV] = opr_prev
     if n > 0:
         ist[NEXT] = start + n
     wm = ist[NEXT]
@@ -374,15 +367,15 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
 
 
 @njit(cache=True)
-def _opr_sample(fs, ist, o, i, opr_hi, opr_lo):
-    """One once-per-revolution sample: rising edges (sub-sample position) and their count.
+def _opr_edge(fs, ist, o, prev, i, opr_hi, opr_lo):
+    """A once-per-revolution transition: a rising edge (sub-sample position) and its count, or
+    the fall that re-arms it.
 
     The count advances by the number of revolutions since the last edge (by timing), so edges
     lost in a gap of the input do not shift the revolution numbers.
     """
     if ist[OPR_HIGH] == 0 and o > opr_hi:
         mid = 0.5 * (opr_hi + opr_lo)
-        prev = fs[OPR_PREV]
         epos = i - 1 + (mid - prev) / (o - prev) if prev < mid else float(i)
         count = 1.0
         if fs[E1] == fs[E1] and fs[E2] == fs[E2]:
@@ -393,8 +386,6 @@ def _opr_sample(fs, ist, o, i, opr_hi, opr_lo):
         ist[OPR_HIGH] = 1
     elif ist[OPR_HIGH] == 1 and o < opr_lo:
         ist[OPR_HIGH] = 0
-    if o == o:
-        fs[OPR_PREV] = o
 
 
 @njit(cache=True)
