@@ -6,7 +6,7 @@ import pytest
 from pipeline.cli import main
 from pipeline.graph import collect
 from pipeline.mcap_source import McapSource
-from pipeline.rig import load_rig
+from pipeline.rig import dump_rig, load_rig
 
 SCENARIO = """seed = 57
 duration_s = 1.6
@@ -90,3 +90,39 @@ def test_calibrate_rejects_a_segment_without_carrier(tmp_path, capsys):
     assert main(["calibrate", "torque", str(rec), "--start", "5", "--end", "6",
                  "--out", str(tmp_path / "r.toml")]) == 2
     assert "no usable phase" in capsys.readouterr().err
+
+
+def test_tooth_table_resolves_twist_within_a_revolution(tmp_path):
+    """calibrate measures the wheels' per-tooth errors; then the twist of each single tooth is right."""
+    common = "wheel_seed = 7\npitch_error_rad = 0.05\n"
+    zero = tmp_path / "zero.toml"
+    zero.write_text(SCENARIO.replace("design_torque_nm = 16000.0", "design_torque_nm = 0.0")
+                    .replace("[[0.0, 16000.0]]", "[[0.0, 0.0]]").replace("seed = 57", "seed = 61")
+                    .replace("duration_s = 1.6", "duration_s = 0.6") + common)
+    loaded = tmp_path / "loaded.toml"
+    loaded.write_text(SCENARIO.replace("duration_s = 1.6", "duration_s = 0.6").replace("seed = 57", "seed = 62")
+                      + common)
+    rz, rl, rig, res = (tmp_path / n for n in ("zero.mcap", "loaded.mcap", "rig.toml", "res.mcap"))
+    assert main(["simulate", "torque", "--scenario", str(zero), "--out", str(rz)]) == 0
+    assert main(["simulate", "torque", "--scenario", str(loaded), "--out", str(rl)]) == 0
+    assert main(["calibrate", "torque", str(rz), "--start", "0.05", "--end", "0.6", "--out", str(rig)]) == 0
+    assert len(load_rig(rig).torque.extra["tooth_errors_turbine_rad"]) == 44
+    assert main(["replay", str(rl), "--rig", str(rig), "--out", str(res), "--quiet"]) == 0
+    truth = collect(McapSource(rl))["/truth/twist"][::2]
+
+    def tooth_error(rig_path):
+        assert main(["replay", str(rl), "--rig", str(rig_path), "--out", str(res), "--quiet"]) == 0
+        tw = collect(McapSource(res))["/torque/twist_tooth"]
+        e = np.abs(tw[100:] / truth[100:len(tw)] - 1)
+        assert np.isfinite(e).all()
+        return np.median(e)
+
+    corrected = tooth_error(rig)
+    flat = load_rig(rig).raw
+    flat["torque"]["tooth_errors_gearbox_rad"] = [0.0] * 44
+    flat["torque"]["tooth_errors_turbine_rad"] = [0.0] * 44
+    (tmp_path / "flat.toml").write_text(dump_rig(flat))
+    uncorrected = tooth_error(tmp_path / "flat.toml")
+    assert corrected < 0.03 and corrected < uncorrected / 5, (corrected, uncorrected)
+    assert main(["replay", str(rl), "--out", str(res), "--quiet"]) == 0  # no table: no such topic
+    assert "/torque/twist_tooth" not in collect(McapSource(res))

@@ -36,7 +36,6 @@ def test_whole_chain_is_chunk_invariant(short):
 
 def test_each_stage_alone_is_chunk_invariant(short):
     rig, raw = short
-    fs = raw["/tach1/raw"].rate_hz
     sep = lambda: [Separate("/tach1/raw", "/c", "/v", carrier_highpass_hz=1000.0,
                             vibration_band_hz=(40.0, 500.0), vibration_rate_hz=10_000.0,
                             output_rate_hz=1000.0)]
@@ -45,6 +44,11 @@ def test_each_stage_alone_is_chunk_invariant(short):
                                      psi0=rig.torque.phase_offset_rad, output_rate_hz=1000.0,
                                      speed_min_rpm=1500.0, carrier_min_v=0.05)]
     assert_chunk_invariant(phase, raw, trials=2)
+    tables = tuple(np.random.default_rng(k).normal(0, 0.03, rig.torque.teeth) for k in (1, 2))
+    phase_t = lambda: [PhaseDifference("/tach1/raw", "/tach2/raw", teeth=rig.torque.teeth,
+                                       psi0=rig.torque.phase_offset_rad, output_rate_hz=1000.0,
+                                       speed_min_rpm=1500.0, carrier_min_v=0.05, tooth_tables=tables)]
+    assert_chunk_invariant(phase_t, raw, trials=2)
     rng = np.random.default_rng(3)
     t = np.arange(8000) / 10_000.0
     u = np.sin(2 * np.pi * 150 * t) * (1 + 0.5 * np.sin(2 * np.pi * 3 * t)) + 0.1 * rng.standard_normal(len(t))
@@ -58,7 +62,6 @@ def test_each_stage_alone_is_chunk_invariant(short):
             "/nut": rng.normal(140, 1, n), "/lt": rng.integers(0, 2, n).astype(np.int32)}
     comb = lambda: [StiffnessTorque(*cols, k_j=rig.torque.k_j, amplitude_ratio=0.75)]
     assert_chunk_invariant(comb, {k: Chunk(k, 0, 1000.0, v, "") for k, v in cols.items()}, trials=2)
-    del fs
 
 
 def test_tracker_finds_a_clean_tone_and_holds_it_through_amplitude_swings():

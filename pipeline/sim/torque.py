@@ -55,6 +55,7 @@ class TorqueScenario:
     gain_mismatch: float = 0.1
     harmonic2: float = 0.1
     pitch_error_rad: float = 0.03
+    wheel_seed: int | None = None  # the wheels' pitch errors (None: from ``seed``); same bench = same wheels
     vibration_v_per_rad_s: float = 3.0
     noise_v: float = 0.005
     mount_phase_rad: float = 0.5
@@ -167,7 +168,8 @@ def simulate(s: TorqueScenario, out: str | Path) -> None:
     m_start = float(_profile(s.torque_nm, np.zeros(1))[0])
     f_start = float(_profile(s.stiffness_factor, np.zeros(1))[0])
     state = np.array([m_start / (c0 * f_start), w0, 0.0, wb0, 0.0, wb0])
-    pitch = [rng.standard_normal(s.teeth) * s.pitch_error_rad for _ in range(2)]
+    wheels = rng if s.wheel_seed is None else np.random.default_rng(s.wheel_seed)
+    pitch = [wheels.standard_normal(s.teeth) * s.pitch_error_rad for _ in range(2)]
     pitch = [p - p.mean() for p in pitch]
     mod_phase = rng.uniform(0, 2 * math.pi)
     lp_state = np.zeros(1)

@@ -79,19 +79,22 @@ def sensor_signal(angle, speed, vib_velocity, noise, teeth, pitch_error, mount_p
                   gain, harmonic2, vib_gain):
     """Toothed-wheel sensor voltage (eq. 15-16), float32.
 
-    ``pitch_error`` (teeth,) is each tooth's carrier-phase error (rad); between teeth it is
-    interpolated linearly in wheel angle. Carrier amplitude ``gain``·ω; the vibration EMF is
+    ``pitch_error`` (teeth,) is each tooth's carrier-phase error (rad), indexed by the tooth
+    passing the sensor (``mount_phase`` is where the sensor sits, in carrier radians); between
+    teeth it is interpolated linearly in wheel angle, so each zero crossing carries the error of
+    the tooth that makes it. Carrier amplitude ``gain``·ω; the vibration EMF is
     ``vib_gain``·x̃ (eq. 14) with x̃ the torsional velocity of this shaft end.
     """
     out = np.empty(len(angle), dtype=np.float32)
     two_pi = 2.0 * np.pi
     for k in range(len(angle)):
-        tooth_pos = angle[k] * teeth / two_pi
+        ph = teeth * angle[k] + mount_phase  # the wheel relative to its sensor, in tooth pitches·2π
+        tooth_pos = ph / two_pi
         j = np.floor(tooth_pos)
         frac = tooth_pos - j
         jj = int(j) % teeth
         e = (1.0 - frac) * pitch_error[jj] + frac * pitch_error[(jj + 1) % teeth]
-        ph = teeth * angle[k] + e + mount_phase
+        ph += e
         u = gain * speed[k]
         x = u * (np.sin(ph) + harmonic2 * np.sin(2.0 * ph + 0.7))
         out[k] = x + vib_gain * vib_velocity[k] + noise[k]

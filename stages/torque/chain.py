@@ -2,13 +2,17 @@
 
 Optional ``[torque]`` keys (defaults in brackets): ``output_rate_hz`` [1000],
 ``speed_min_rpm`` [1500], ``carrier_min_v`` [0.05], ``carrier_highpass_hz`` [4·f_max],
-``vibration_rate_hz`` [10000]; ``[torque.tracker]``: ``delta_rel`` [0.06], ``bandwidth_rel``
+``vibration_rate_hz`` [10000], ``tooth_errors_gearbox_rad``/``tooth_errors_turbine_rad``
+[none: no ``/torque/twist_tooth``];
+``[torque.tracker]``: ``delta_rel`` [0.06], ``bandwidth_rel``
 [0.06], ``gain`` [0.15], ``step_s`` [0.005].
 """
 
 from __future__ import annotations
 
-from pipeline.rig import TorqueRig
+import numpy as np
+
+from pipeline.rig import RigError, TorqueRig
 from pipeline.stage import Stage
 
 from .combine import StiffnessTorque
@@ -17,6 +21,21 @@ from .separate import Separate
 from .tracker import FrequencyTracker
 
 SENSORS = ("gearbox", "turbine")
+
+
+TABLE_KEYS = ("tooth_errors_gearbox_rad", "tooth_errors_turbine_rad")
+
+
+def _tooth_tables(r: TorqueRig) -> tuple[np.ndarray, np.ndarray] | None:
+    """``[torque] tooth_errors_{gearbox,turbine}_rad`` (written by ``calibrate torque``), checked."""
+    got = [r.extra.get(k) for k in TABLE_KEYS]
+    if all(t is None for t in got):
+        return None
+    for k, t in zip(TABLE_KEYS, got):
+        if (not isinstance(t, list) or len(t) != r.teeth
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in t)):
+            raise RigError(f"torque.{k}: expected {r.teeth} numbers (one per tooth)")
+    return tuple(np.asarray(t, dtype=np.float64) for t in got)
 
 
 def build(torque_rig: TorqueRig) -> list[Stage]:
@@ -37,7 +56,8 @@ def build(torque_rig: TorqueRig) -> list[Stage]:
     stages.append(PhaseDifference("/torque/gearbox/carrier", "/torque/turbine/carrier",
                                   teeth=r.teeth, psi0=r.phase_offset_rad, output_rate_hz=out_rate,
                                   speed_min_rpm=float(ex.get("speed_min_rpm", 1500.0)),
-                                  carrier_min_v=float(ex.get("carrier_min_v", 0.05))))
+                                  carrier_min_v=float(ex.get("carrier_min_v", 0.05)),
+                                  tooth_tables=_tooth_tables(r)))
     (j1, j2), (i1, i2) = r.inertia_propellers, r.gear_ratios
     stages.append(StiffnessTorque("/torque/twist", "/torque/phase/flags",
                                   "/torque/tracker/gearbox/nu", "/torque/tracker/gearbox/lock",

@@ -19,7 +19,7 @@ from .grid import grid_range
 from .phase import output_period
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _biquad(sec, z, v):
     out = sec[0] * v + z[0]
     z[0] = sec[1] * v - sec[4] * out + z[1]
@@ -27,7 +27,7 @@ def _biquad(sec, z, v):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def separate_kernel(x, start, decim, hp, lp, vhp, zhp, zlp, zvhp, settle, settle_c, settle_v):
     """Carrier (len(x)) and decimated vibration samples of ``x`` starting at index ``start``.
 

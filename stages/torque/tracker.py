@@ -34,7 +34,7 @@ from .grid import grid_range
 NU, MSU, EMA_R, SETTLE, P1, P2, P3 = range(7)  # scalar state; z (3 complex) is a (3, 2) array
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _centre_step(p1, p2, p3):
     """Step of ν in units of Δ from the three smoothed envelope powers, and whether centred.
 
@@ -53,7 +53,7 @@ def _centre_step(p1, p2, p3):
     return (1.0 if p3 > p1 else -1.0), False
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_rel, bw_rel, gain,
                    search_gain, search_when, r_lock, power_share, ema_step, ema_power, ema_env,
                    settle_n):
