@@ -1,8 +1,9 @@
 """Bits of ``/torque/valid`` (int32 at the output rate); 0 means every output is trustworthy.
 
 A quantity is NaN whenever a bit it depends on is set: speed on NO_CARRIER, BAD_SAMPLES and
-ACQUIRING; twist additionally on SPEED_LOW and TWIST_RANGE; frequency and stiffness on
-NOT_LOCKED; torque on all of them.
+ACQUIRING; twist (and the per-tooth twist, which is also NaN until its tables are aligned)
+additionally on SPEED_LOW and TWIST_RANGE; frequency and stiffness on NOT_LOCKED; torque on all
+of them.
 """
 
 NO_CARRIER = 1     # a carrier amplitude below the minimum, or no tooth for too long

@@ -1,12 +1,13 @@
 """Phase difference of the two carriers: unwrapped ψ, twist δα = (ψ − ψ0)/n, shaft speed.
 
-Each carrier's upward zero crossings (with hysteresis relative to its tracked amplitude, linear
-interpolation between samples) mark its teeth. At every tooth j of the gearbox sensor the
+Each carrier's upward zero crossings (with hysteresis relative to its tracked amplitude, placed
+on the cubic through the four samples around them) mark its teeth. At every tooth j of the gearbox sensor the
 turbine sensor's tooth count is interpolated between its bracketing crossings, giving
 ψ_j = 2π·(c2(t1_j) − j): continuous, never wrapped. ψ is averaged over the last whole revolution
 (n teeth), which cancels the tooth-pitch errors of both wheels exactly for errors interpolated
 linearly between teeth; the speed is 2π over the duration of the last revolution. The 2π
 ambiguity is resolved once per acquisition, putting ψ within π of ψ0 (seed 000, eq. 16; [1]).
+With the wheels' tooth tables each single tooth's ψ is corrected as well (``/torque/twist_tooth``).
 """
 
 from __future__ import annotations
