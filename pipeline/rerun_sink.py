@@ -7,13 +7,15 @@ origin, computed from the integer sample index (:func:`pipeline.chunk.indices_to
 paths mirror the topics (``/torque/speed``). Each value column of a ``BladePassages`` topic is a
 point series (``/clearance/ecs1/blade_extremes/code_blade``); a topic ``<base>/passages`` with
 ``blade`` and ``clearance_mm`` columns also gives the clearance of each blade as its own line
-(``<base>/clearance/blade_07``, instead of one point series). A topic whose rows share instants
-(per-blade block means) is a table, not a time series: it is never decimated and a blade × revolution clearance map
-(``<base>/clearance_map``, a tensor of the last ``map_revolutions`` revolutions).
+(``<base>/clearance/blade_07``, instead of one point series) and a blade × revolution clearance
+map (``<base>/clearance_map``, a tensor of the last ``map_revolutions`` revolutions). The source's
+diagnostics become a warning log on ``/diagnostics``.
 
 Display budget: a series faster than ``budget`` samples per second of recording is decimated to
 the minimum and the maximum of each bucket of ``2·rate/budget`` samples (buckets on the global
-sample grid, so the result does not depend on chunking); ``budget=0`` keeps every sample.
+sample grid, the open bucket carried as state, so the result does not depend on chunking);
+``budget=0`` keeps every sample. A topic whose rows share instants (per-blade block means) is a
+table, not a time series: it is never decimated.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -156,7 +159,6 @@ class _Series:
     idx: list = field(default_factory=list)
     val: list = field(default_factory=list)
     count: int = 0
-    sent: int = 0
 
     def __post_init__(self):
         self.st_i, self.st_f = np.zeros(5, np.int64), np.zeros(3, np.float64)
@@ -432,9 +434,9 @@ class RerunSink:
             if not len(idx):
                 continue
             ns = grid_ns(idx, s.rate_hz)
-            self.rec.send_columns(s.entity, indexes=[rr.TimeColumn(TIMELINE, duration=ns.view("timedelta64[ns]"))],
-                                  columns=rr.Scalars.columns(scalars=val))
-            s.sent += len(idx)
+            self.rec.send_columns(
+                s.entity, indexes=[rr.TimeColumn(TIMELINE, duration=ns.view("timedelta64[ns]"))],
+                columns=rr.Scalars.columns(scalars=val))
             if s.entity.startswith("/torque/"):
                 torque_lo = int(ns[0]) if torque_lo is None else min(torque_lo, int(ns[0]))
                 torque_hi = int(ns[-1]) if torque_hi is None else max(torque_hi, int(ns[-1]))
@@ -446,7 +448,8 @@ class RerunSink:
                 seen = mp.data[np.isfinite(mp.data)]
                 vr = (float(seen.min()), float(seen.max())) if len(seen) else None
                 self.rec.log(f"{base}/clearance_map",   # explicit range: the NaNs would spoil it
-                             rr.Tensor(mp.data.copy(), dim_names=["blade", "revolution"], value_range=vr))
+                             rr.Tensor(mp.data.copy(), dim_names=["blade", "revolution"],
+                                       value_range=vr))
                 self.rec.reset_time()
                 mp.dirty = False
         self._pending = sum(s.count for s in self.series.values())
@@ -462,8 +465,9 @@ class RerunSink:
             entity = f"/torque/tracker/search_range/{name}"
             if entity not in self.entities:
                 self.entities.add(entity)
-                self.rec.log(entity, self.rr.SeriesLines(names=f"search {name[2:]}", colors=[_PALETTE[name]],
-                                                         widths=[1.0]), static=True)
+                style = self.rr.SeriesLines(names=f"search {name[2:]}", colors=[_PALETTE[name]],
+                                            widths=[1.0])
+                self.rec.log(entity, style, static=True)
             self.rec.send_columns(entity, indexes=[self.rr.TimeColumn(TIMELINE, duration=ns)],
                                   columns=self.rr.Scalars.columns(scalars=[f, f]))
 
@@ -553,22 +557,25 @@ class ViewerServer:
 
     def __init__(self, bind: str = "127.0.0.1", grpc_port: int = 9876, web_port: int = 9090,
                  memory_limit: str = "2GiB", timeout_s: float = 20.0):
-        for port in (grpc_port, web_port):
-            if _reachable("127.0.0.1" if bind in ("0.0.0.0", "::") else bind, port, 0.5):
-                raise UserError(f"port {port} on {bind} is already in use (choose --rerun-port / --rerun-web-port)")
         self.host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
+        for port in (grpc_port, web_port):
+            if _reachable(self.host, port, 0.5):
+                raise UserError(f"port {port} on {bind} is already in use "
+                                "(choose --rerun-port / --rerun-web-port)")
         self.grpc_port, self.web_port = grpc_port, web_port
+        self.log = tempfile.TemporaryFile(mode="w+")    # the server's log (a pipe would fill up)
         self.proc = subprocess.Popen(
             [*rerun_cli(), "--serve-web", "--bind", bind, "--port", str(grpc_port),
              "--web-viewer-port", str(web_port), "--server-memory-limit", memory_limit],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            stdout=subprocess.DEVNULL, stderr=self.log,
             start_new_session=True)   # a Ctrl-C at the terminal stops the replay, not the server
         deadline = time.monotonic() + timeout_s
         while not (_reachable(self.host, grpc_port, 0.2) and _reachable(self.host, web_port, 0.2)):
             if self.proc.poll() is not None or time.monotonic() > deadline:
-                err = self.proc.communicate(timeout=5)[1] if self.proc.poll() is not None else ""
                 self.stop()
-                raise UserError(f"rerun --serve-web did not start: {err.strip().splitlines()[-1:] or 'timeout'}")
+                self.log.seek(0)
+                last = (self.log.read().strip().splitlines() or ["timeout"])[-1]
+                raise UserError(f"rerun --serve-web did not start: {last}")
             time.sleep(0.1)
 
     @property
@@ -637,7 +644,8 @@ DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 def add_arguments(p) -> None:
     """The ``--rerun*`` options of ``rotorscope replay``."""
     g = p.add_argument_group("rerun (live visual debugging; any combination)")
-    g.add_argument("--rerun", type=Path, metavar="FILE.rrd", help="write a rerun recording with its blueprint")
+    g.add_argument("--rerun", type=Path, metavar="FILE.rrd",
+                   help="write a rerun recording with its blueprint")
     g.add_argument("--rerun-connect", nargs="?", const=DEFAULT_URL, metavar="URL",
                    help=f"stream to a running rerun viewer (default {DEFAULT_URL})")
     g.add_argument("--rerun-serve", action="store_true",
@@ -648,7 +656,8 @@ def add_arguments(p) -> None:
                    help="with --rerun-serve/--rerun-spawn: gRPC port (default 9876)")
     g.add_argument("--rerun-web-port", type=int, default=9090, metavar="PORT",
                    help="with --rerun-serve: web viewer port (default 9090)")
-    g.add_argument("--rerun-spawn", action="store_true", help="start a native rerun viewer (needs a display)")
+    g.add_argument("--rerun-spawn", action="store_true",
+                   help="start a native rerun viewer (needs a display)")
     g.add_argument("--rerun-budget", type=float, default=DEFAULT_BUDGET, metavar="N",
                    help=f"display budget: samples per series per second of recording, min/max "
                         f"decimated beyond it (default {DEFAULT_BUDGET}; 0 = every sample)")
@@ -688,5 +697,5 @@ class RerunOutput:
 
 
 __all__ = ["DEFAULT_BUDGET", "RerunOutput", "RerunSink", "RerunTargets", "ViewerServer",
-           "add_arguments", "grid_ns", "has_display", "minmax_events", "minmax_regular", "open_recording",
-           "rerun_cli"]
+           "add_arguments", "grid_ns", "has_display", "minmax_events", "minmax_regular",
+           "open_recording", "rerun_cli"]

@@ -18,7 +18,7 @@ import pipeline.replay as replay_module
 from pipeline.cli import main
 from pipeline.rerun_sink import ViewerServer
 from pipeline.testing import write_recording
-from rerun_helpers import RIG, TORQUE_ONLY_RIG, HeadlessChromium, bench_channels, fake_stages, free_port
+from rerun_helpers import TORQUE_ONLY_RIG, HeadlessChromium, bench_channels, fake_stages, free_port
 
 CHROMIUM = "/usr/bin/chromium"
 DEMO = Path(__file__).parent.parent / "recordings" / "torque_demo.mcap"

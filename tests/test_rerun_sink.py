@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 import pipeline.replay as replay_module
-from pipeline import Chunk
 from pipeline.blueprint import dashboards
 from pipeline.chunk import indices_to_ns
 from pipeline.cli import main
