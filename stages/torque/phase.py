@@ -125,33 +125,27 @@ def _tooth(st, psi_raw, t1, frac, psi_ring, t_ring, t2_ring, teeth, fs, psi0, ta
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _detect(st, o, x, i, amp_min, hyst, decay):
-    """Feed sample ``x`` (index ``i``) to the crossing detector at ``st[o:o+STRIDE]``.
+def _detect(x, i, prev, prev2, prev3, amp, armed, have, last_t, amp_min, hyst, decay):
+    """One sample ``x`` (index ``i``) through a crossing detector whose state is the arguments.
 
-    Returns the time (fractional sample index) of an upward zero crossing between samples i−2
-    and i−1, or NaN: the detector looks one sample ahead to place the crossing on the cubic
-    through the four samples around it (a straight line would be biased by the carrier's
-    curvature, 0.01 rad rms at 7 samples per period). A crossing counts only after the signal
-    went below −``hyst``·amplitude (a peak tracker decaying by ``decay`` per sample) and while
-    the amplitude is at least ``amp_min``.
+    Returns (t, prev, prev2, prev3, amp, armed, have, last_t): t is the time (fractional sample
+    index) of an upward zero crossing between samples i−2 and i−1, or NaN. The detector looks
+    one sample ahead to place the crossing on the cubic through the four samples around it (a
+    straight line would be biased by the carrier's curvature, 0.01 rad rms at 7 samples per
+    period). A crossing counts only after the signal went below −``hyst``·amplitude (a peak
+    tracker decaying by ``decay`` per sample) and while the amplitude is at least ``amp_min``;
+    ``have`` counts the samples seen since a reset (0 … 3).
     """
     t = np.nan
-    amp = max(abs(x), st[o + AMP] * decay)
-    st[o + AMP] = amp
-    have = st[o + HAVE]
+    amp = max(abs(x), amp * decay)
     if amp >= amp_min:
-        y1, y2 = st[o + PREV2], st[o + PREV]
-        if have >= 2.0 and st[o + ARMED] != 0.0 and y1 < 0.0 and y2 >= 0.0:
-            t = i - 2 + _root(st[o + PREV3], y1, y2, x, have >= 3.0)
-            st[o + ARMED] = 0.0
-            st[o + LAST_T] = t
+        if have >= 2.0 and armed != 0.0 and prev2 < 0.0 and prev >= 0.0:
+            t = i - 2 + _root(prev3, prev2, prev, x, have >= 3.0)
+            armed = 0.0
+            last_t = t
         if have >= 1.0 and x < -hyst * amp:
-            st[o + ARMED] = 1.0
-    st[o + PREV3] = st[o + PREV2]
-    st[o + PREV2] = st[o + PREV]
-    st[o + PREV] = x
-    st[o + HAVE] = min(have + 1.0, 3.0)  # samples seen since a reset (0 … 3+)
-    return t
+            armed = 1.0
+    return t, x, prev, prev2, amp, armed, min(have + 1.0, 3.0), last_t
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -179,14 +173,15 @@ def _root(y0, y1, y2, y3, cubic):
 @njit(cache=True, error_model="numpy")
 def crossing_times(x, start, amp_min, hyst, decay):
     """Every upward zero crossing of one carrier (same rules as the streaming kernel)."""
-    st = np.zeros(STRIDE)
     out = np.empty(len(x) // 2 + 1)
     n = 0
+    p1 = p2 = p3 = amp = armed = have = last = 0.0
     for k in range(len(x)):
         if not np.isfinite(x[k]):
-            st[HAVE] = 0.0
+            have = 0.0
             continue
-        t = _detect(st, 0, x[k], start + k, amp_min, hyst, decay)
+        t, p1, p2, p3, amp, armed, have, last = _detect(x[k], start + k, p1, p2, p3, amp, armed,
+                                                        have, last, amp_min, hyst, decay)
         if t == t:
             out[n] = t
             n += 1
@@ -209,17 +204,26 @@ def phase_kernel(x1, x2, start, out_period, st, pend_t, pend_j, psi_ring, t_ring
     o_twist = np.empty(n_out)
     o_tooth = np.empty(n_out)
     o_flags = np.empty(n_out, dtype=np.int32)
+    # the detectors' state in locals for the loop (stored back at the end)
+    a1, a2, a3, amp_a, arm_a, have_a, last_a = (st[PREV], st[PREV2], st[PREV3], st[AMP],
+                                                st[ARMED], st[HAVE], st[LAST_T])
+    o = STRIDE
+    b1, b2, b3, amp_b, arm_b, have_b, last_b = (st[o + PREV], st[o + PREV2], st[o + PREV3],
+                                                st[o + AMP], st[o + ARMED], st[o + HAVE],
+                                                st[o + LAST_T])
     for k in range(len(x1)):
         i = start + k
         a = x1[k]
         b = x2[k]
         if not (np.isfinite(a) and np.isfinite(b)):
             _reset_acquisition(st, F.BAD_SAMPLES)
-            st[HAVE] = 0.0
-            st[STRIDE + HAVE] = 0.0
+            have_a = 0.0
+            have_b = 0.0
         else:
-            ta = _detect(st, 0, a, i, amp_min, hyst, decay)
-            tb = _detect(st, STRIDE, b, i, amp_min, hyst, decay)
+            ta, a1, a2, a3, amp_a, arm_a, have_a, last_a = _detect(
+                a, i, a1, a2, a3, amp_a, arm_a, have_a, last_a, amp_min, hyst, decay)
+            tb, b1, b2, b3, amp_b, arm_b, have_b, last_b = _detect(
+                b, i, b1, b2, b3, amp_b, arm_b, have_b, last_b, amp_min, hyst, decay)
             for s in range(2):
                 t = ta if s == 0 else tb
                 if t == t:  # a crossing (NaN: none)
@@ -252,11 +256,11 @@ def phase_kernel(x1, x2, start, out_period, st, pend_t, pend_j, psi_ring, t_ring
                                     _tooth(st, psi_raw, t1, frac, psi_ring, t_ring, t2_ring, teeth,
                                            fs, psi0, table1, table2)
                             st[PEND_N] = keep
-            carrier_ok = st[AMP] >= amp_min and st[STRIDE + AMP] >= amp_min
-            if not carrier_ok or i - st[LAST_T] > max_gap or i - st[STRIDE + LAST_T] > max_gap:
+            carrier_ok = amp_a >= amp_min and amp_b >= amp_min
+            if not carrier_ok or i - last_a > max_gap or i - last_b > max_gap:
                 _reset_acquisition(st, F.NO_CARRIER)
-                st[LAST_T] = i
-                st[STRIDE + LAST_T] = i
+                last_a = i
+                last_b = i
         if i % out_period == 0:
             f = int(st[HOLD])
             if st[ACQ] == 0.0:
@@ -265,7 +269,7 @@ def phase_kernel(x1, x2, start, out_period, st, pend_t, pend_j, psi_ring, t_ring
                 f |= F.SPEED_LOW
             if st[ACQ] != 0.0 and abs(st[PSI_REV] - psi0) > math.pi:
                 f |= F.TWIST_RANGE
-            if st[AMP] < amp_min or st[STRIDE + AMP] < amp_min:
+            if amp_a < amp_min or amp_b < amp_min:
                 f |= F.NO_CARRIER
             m = i // out_period - first
             o_flags[m] = f
@@ -275,6 +279,10 @@ def phase_kernel(x1, x2, start, out_period, st, pend_t, pend_j, psi_ring, t_ring
             bad_tooth = (f & F.PHASE_BITS_FOR_TWIST or len(table1) == 0 or st[ALIGN1] < 0.0
                          or abs(st[PSI_TOOTH] - psi0) > math.pi)
             o_tooth[m] = np.nan if bad_tooth else (st[PSI_TOOTH] - psi0) / teeth
+    st[PREV], st[PREV2], st[PREV3], st[AMP], st[ARMED], st[HAVE], st[LAST_T] = (
+        a1, a2, a3, amp_a, arm_a, have_a, last_a)
+    st[o + PREV], st[o + PREV2], st[o + PREV3], st[o + AMP], st[o + ARMED], st[o + HAVE], \
+        st[o + LAST_T] = b1, b2, b3, amp_b, arm_b, have_b, last_b
     return o_psi, o_speed, o_twist, o_tooth, o_flags
 
 
