@@ -23,6 +23,7 @@ from pipeline.rerun_sink import DEFAULT_BUDGET, RerunSink, RerunTargets, open_re
 
 from .timing import Row
 
+REPEAT = 5   # best of: the machine is shared
 MIX = [*((f"/tach{k}/raw", 100_000.0, np.float32) for k in (1, 2)),
        *((f"/torque/{s}/carrier", 100_000.0, np.float32) for s in ("gearbox", "turbine")),
        *((f"/torque/{s}/vibration", 10_000.0, np.float32) for s in ("gearbox", "turbine")),
@@ -72,7 +73,7 @@ def run(seconds: float = 10.0) -> tuple[list[Row], list[str]]:
     rows, notes = [], []
     for budget in (DEFAULT_BUDGET, 0):
         sink_seconds(chunks[: len(MIX) * 3], budget)            # warm-up: numba, rerun threads
-        best = min(sink_seconds(chunks, budget) for _ in range(2))
+        best = min(sink_seconds(chunks, budget) for _ in range(REPEAT))
         rows.append(Row("rerun sink", f"torque mix, budget {budget:g}", "rotorscope", n, best, rate))
     try:
         import stages.torque.chain  # noqa: F401
@@ -84,11 +85,11 @@ def run(seconds: float = 10.0) -> tuple[list[Row], list[str]]:
         recording = Path(d) / "torque.mcap"
         cli(["simulate", "torque", "--out", str(recording), "--duration", f"{seconds:g}"])
         replay_seconds(recording, False, 0)                      # warm-up (numba cache)
-        plain, rec_s, n_in = min(replay_seconds(recording, False, 0) for _ in range(2))
+        plain, rec_s, n_in = min(replay_seconds(recording, False, 0) for _ in range(REPEAT))
         rows.append(Row("rerun sink", "torque chain itself (replay)", "rotorscope", n_in, plain,
                         n_in / rec_s))
         for budget in (DEFAULT_BUDGET, 0):
-            logged = min(replay_seconds(recording, True, budget)[0] for _ in range(2))
+            logged = min(replay_seconds(recording, True, budget)[0] for _ in range(REPEAT))
             notes.append(f"full replay of a simulated {rec_s:.0f} s torque recording ({n_in} input "
                          f"samples): {plain:.2f} s without rerun, {logged:.2f} s with --rerun "
                          f"(budget {budget:g}): rerun adds {logged - plain:.2f} s "
