@@ -318,3 +318,34 @@ def test_problems_of_the_recording_show_as_a_diagnostics_log(tmp_path, monkeypat
     assert rows.get("/diagnostics", 0) >= 1
     containers, views = rrd_blueprint(rrd)
     assert "Diagnostics" in containers and "Problems found in the recording" in views
+
+
+SHIPPED = Path(__file__).parent.parent / "recordings"
+
+
+@pytest.mark.parametrize("name, chain", [("torque_demo", "stages.torque.chain"),
+                                         ("clearance_demo", "stages.clearance.chain")])
+def test_real_chains_every_result_topic_in_the_rrd(tmp_path, name, chain):
+    import importlib.util
+    recording = SHIPPED / f"{name}.mcap"
+    if not recording.exists() or importlib.util.find_spec(chain) is None:
+        pytest.skip(f"no {recording.name} or no {chain}")
+    out, rrd = tmp_path / "r.mcap", tmp_path / "r.rrd"
+    assert main(["replay", str(recording), "--out", str(out), "--rerun", str(rrd), "--rerun-budget", "0",
+                 "--end", "0.5", "--quiet"]) == 0
+    rows = rrd_rows(rrd)
+    signals, events = load(out)
+    assert signals or events
+    for topic, s in signals.items():
+        assert rows.get(topic) == len(s.samples), topic
+    for topic, cols in events.items():
+        n = len(cols["t_ns"])
+        if topic.endswith("/passages"):
+            base = topic[: -len("/passages")]
+            assert sum(v for e, v in rows.items() if e.startswith(f"{base}/clearance/blade_")) \
+                == int((cols["blade"] >= 0).sum()), topic
+        for col in ("code_blade", "code_gap", "delta_code"):
+            if col in cols:
+                assert rows.get(f"{topic}/{col}") == n, f"{topic}/{col}"
+    containers, _ = rrd_blueprint(rrd)
+    assert ("Torque" if name.startswith("torque") else "Clearance ecs1") in containers
