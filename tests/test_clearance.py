@@ -204,7 +204,7 @@ def test_gaps_in_the_recording_cause_no_numbering_slip(tmp_path, opr):
     sc = score_passages(res, sim.truth, s.blades)
     assert sc.slips == 0 and sc.extra == 0
     lost = np.sum(~sim.keep[sim.truth["index"]])
-    assert sc.matched >= sc.truth - lost - 8  # a few passages at each gap edge
+    assert sc.matched >= sc.truth - lost - 4  # measured: only the first and the last
     assert sc.rms_um <= 15.0
 
 

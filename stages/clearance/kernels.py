@@ -158,6 +158,8 @@ def fit_dip(ring, mask, lo, hi, t0, vertex, curvature, base, p, iters):
         w += r[3]
         if not (a > 0.0 and w > 0.0 and t0 >= lo - 1.0 and t0 <= hi + 1.0):
             return False, t0, vertex
+        if abs(r[0] - r[1]) < 1e-2 and abs(r[2]) < 1e-3:  # the bottom moved < 0.01 code
+            break
     return True, t0, b - a
 
 
@@ -172,11 +174,13 @@ def fit_value_at(ring, mask, lo, hi, t):
 
 @njit(cache=True)
 def _extremum(ring, mask, lo, hi, c, cval, sign):
-    """Fitted extremum (sign +1: minimum, -1: maximum) over [lo, hi]; falls back to the sample."""
+    """Fitted extremum (sign +1: minimum, -1: maximum) over [lo, hi]; falls back to the sample.
+
+    Returns (ok, position, value, curvature)."""
     a, tv, val = fit_parabola(ring, mask, lo, hi, c)
     if a * sign > 0.0 and c + tv >= lo - 0.5 and c + tv <= hi + 0.5:
-        return True, c + tv, val
-    return False, float(c), cval
+        return True, c + tv, val, a
+    return False, float(c), cval, a
 
 
 @njit(cache=True)
@@ -278,7 +282,7 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                     else:
                         lo = max(c - h, ist[REGION], i - mask)
                         hi = min(c + h, i - 1)
-                        ok, pos, gval = _extremum(ring, mask, lo, hi, c, fs[EXT_VAL], -1.0)
+                        ok, pos, gval, _ = _extremum(ring, mask, lo, hi, c, fs[EXT_VAL], -1.0)
                     if not ok:
                         gflag = FLAG_GAP_FIT
                         pos, gval = float(c), fs[EXT_VAL]
@@ -313,9 +317,8 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                 h = max(2, int(h_blade * width + 0.5))
                 lo = max(c - h, ist[REGION], i - mask)
                 hi = min(c + h, i)
-                ok, pos, val = _extremum(ring, mask, lo, hi, c, fs[EXT_VAL], 1.0)
+                ok, pos, val, a2 = _extremum(ring, mask, lo, hi, c, fs[EXT_VAL], 1.0)
                 if ok and shape_p > 0.0:
-                    a2, tv, vv = fit_parabola(ring, mask, lo, hi, c)
                     hd = max(3, int(0.2 * width + 0.5))
                     ok2, pos2, val2 = fit_dip(ring, mask, max(c - hd, ist[REGION], i - mask), min(c + hd, i),
                                               pos, val, a2, fs[TOP], shape_p, 3)

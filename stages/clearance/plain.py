@@ -11,10 +11,16 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.rig import ProbeRig
+from pipeline.sim.eddy_sensor import invert_code
 
 
-def plain_clearance(code: np.ndarray, index: np.ndarray, probe: ProbeRig, half: int = 3) -> np.ndarray:
-    """Clearance (mm) of each passage at ``index`` (sample positions in ``code``); NaN at the ends."""
+def plain_clearance(code: np.ndarray, index: np.ndarray, probe: ProbeRig, half: int = 3,
+                    invert: bool = False) -> np.ndarray:
+    """Clearance (mm) of each passage at ``index`` (sample positions in ``code``); NaN at the ends.
+
+    ``invert``: the same raw extremes through the inverted circuit transfer (Δq instead of ΔC),
+    to tell the two corrections of the chain apart.
+    """
     x = code.astype(np.float64)
     index = np.asarray(index, np.int64)
     lo = np.clip(index - half, 0, len(x) - 1)
@@ -23,9 +29,10 @@ def plain_clearance(code: np.ndarray, index: np.ndarray, probe: ProbeRig, half: 
     gaps = np.maximum.reduceat(x, index)[:-1] if len(index) > 1 else np.empty(0)
     gap = np.full(len(index), np.nan)
     gap[1:-1] = 0.5 * (gaps[:-1] + gaps[1:])
-    dc = gap - blade
     cal = probe.calibration
-    curve = cal.code_gap - cal.code_blade
+    f = (lambda c: invert_code(c, probe.ld_over_l0, probe.circuit_gain_codes)) if invert else (lambda c: c)
+    dc = f(gap) - f(blade)
+    curve = f(cal.code_gap) - f(cal.code_blade)
     order = np.argsort(curve)
     y = np.interp(dc, curve[order], cal.clearance_mm[order], left=np.nan, right=np.nan)
     return y

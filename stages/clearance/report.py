@@ -77,7 +77,14 @@ def accuracy(duration_s: float = 0.25):
         ours = score_passages(res, sim.truth, s.blades)
         plain = score_passages(dict(res, clearance_mm=plain_clearance(sim.code, res["index"], probe)),
                                sim.truth, s.blades)
-        rows.append((seed, s, ours, plain))
+        raw_q = score_passages(dict(res, clearance_mm=plain_clearance(sim.code, res["index"], probe, invert=True)),
+                               sim.truth, s.blades)
+        cal = probe.calibration
+        curve = cal.code_gap - cal.code_blade
+        order = np.argsort(curve)
+        fit_dc = np.interp(res["delta_code"], curve[order], cal.clearance_mm[order], left=np.nan, right=np.nan)
+        fit_dc = score_passages(dict(res, clearance_mm=fit_dc), sim.truth, s.blades)
+        rows.append((seed, s, ours, plain, raw_q, fit_dc))
         kept[seed] = (sim, out, res, ours, plain)
     return rows, kept
 
@@ -148,12 +155,16 @@ def main(argv=None) -> int:
     print("| seed | blades × pitch | krpm | passing kHz | rate MHz | clearance mm | OPR | passages (truth/found/extra) "
           "| slips | chain RMS / mean / max µm | plain RMS / mean / max µm |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for seed, s, o, p in rows:
+    for seed, s, o, p, *_ in rows:
         f_pass = s.blades * (s.rpm_start + s.rpm_end) / 120 / 1000
         print(f"| {seed} | {s.blades} × {s.pitch_mm:g} mm | {s.rpm_start / 1000:g}-{s.rpm_end / 1000:g} | {f_pass:.1f} "
               f"| {s.rate_hz / 1e6:g} | {s.clearance_start_mm:g} → {s.clearance_end_mm:g} | {'yes' if s.opr else 'no'} "
               f"| {o.truth}/{o.matched}/{o.extra} | {o.slips} | {o.rms_um:.2f} / {o.mean_um:+.2f} / {o.max_um:.1f} "
               f"| {p.rms_um:.1f} / {p.mean_um:+.1f} / {p.max_um:.0f} |")
+    print("\n| seed | plain: raw extremes, ΔC | raw extremes, Δq | fitted extremes, ΔC | chain: fitted, Δq |")
+    print("|---|---|---|---|---|")
+    for seed, s, o, p, rq, fd in rows:
+        print(f"| {seed} | " + " | ".join(f"{x.rms_um:.1f} / {x.mean_um:+.1f}" for x in (p, rq, fd, o)) + " |")
     alone, with_mcap = speed()
     print(f"\nspeed, 1 MHz probe, one core: chain alone {alone:.0f}x real time, "
           f"with every output to MCAP {with_mcap:.0f}x real time")
