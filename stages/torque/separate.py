@@ -19,12 +19,11 @@ from .grid import grid_range
 from .phase import output_period
 
 
-@njit(cache=True, error_model="numpy")
-def _biquad(sec, z, v):
-    out = sec[0] * v + z[0]
-    z[0] = sec[1] * v - sec[4] * out + z[1]
-    z[1] = sec[2] * v - sec[5] * out
-    return out
+@njit(cache=True, error_model="numpy", inline="always")
+def _biquad(b0, b1, b2, a1, a2, z0, z1, v):
+    """Transposed direct form II section: (output, new z0, new z1)."""
+    out = b0 * v + z0
+    return out, b1 * v - a1 * out + z1, b2 * v - a2 * out
 
 
 @njit(cache=True, error_model="numpy")
@@ -38,27 +37,32 @@ def separate_kernel(x, start, decim, hp, lp, vhp, zhp, zlp, zvhp, settle, settle
     n_out = -(-(start + len(x)) // decim) - first
     car = np.empty(len(x), dtype=np.float32)
     vib = np.empty(n_out, dtype=np.float32)
+    h0, h1, h2, h4, h5 = hp[0], hp[1], hp[2], hp[4], hp[5]
+    p0, p1, p2, p4, p5 = lp[0, 0], lp[0, 1], lp[0, 2], lp[0, 4], lp[0, 5]
+    q0, q1, q2, q4, q5 = lp[1, 0], lp[1, 1], lp[1, 2], lp[1, 4], lp[1, 5]
+    zh0, zh1, zp0, zp1, zq0, zq1 = zhp[0], zhp[1], zlp[0, 0], zlp[0, 1], zlp[1, 0], zlp[1, 1]
+    sc, sv = settle[0], settle[1]
     for k in range(len(x)):
         v = x[k]
         if not np.isfinite(v):
-            zhp[:] = 0.0
-            zlp[:] = 0.0
+            zh0 = zh1 = zp0 = zp1 = zq0 = zq1 = 0.0
             zvhp[:] = 0.0
-            settle[0] = settle_c
-            settle[1] = settle_v
+            sc, sv = settle_c, settle_v
             v = 0.0
-        c = _biquad(hp, zhp, v)
-        w = _biquad(lp[0], zlp[0], v)
-        w = _biquad(lp[1], zlp[1], w)
-        car[k] = np.nan if settle[0] > 0 else c
+        c, zh0, zh1 = _biquad(h0, h1, h2, h4, h5, zh0, zh1, v)
+        w, zp0, zp1 = _biquad(p0, p1, p2, p4, p5, zp0, zp1, v)
+        w, zq0, zq1 = _biquad(q0, q1, q2, q4, q5, zq0, zq1, w)
+        car[k] = np.nan if sc > 0 else c
         i = start + k
         if i % decim == 0:
-            w = _biquad(vhp, zvhp, w)
-            vib[i // decim - first] = np.nan if settle[1] > 0 else w
-        if settle[0] > 0:
-            settle[0] -= 1
-        if settle[1] > 0:
-            settle[1] -= 1
+            w, zvhp[0], zvhp[1] = _biquad(vhp[0], vhp[1], vhp[2], vhp[4], vhp[5], zvhp[0], zvhp[1], w)
+            vib[i // decim - first] = np.nan if sv > 0 else w
+        if sc > 0:
+            sc -= 1
+        if sv > 0:
+            sv -= 1
+    zhp[0], zhp[1], zlp[0, 0], zlp[0, 1], zlp[1, 0], zlp[1, 1] = zh0, zh1, zp0, zp1, zq0, zq1
+    settle[0], settle[1] = sc, sv
     return car, vib
 
 
