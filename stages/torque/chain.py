@@ -3,9 +3,8 @@
 Optional ``[torque]`` keys (defaults in brackets): ``output_rate_hz`` [1000],
 ``speed_min_rpm`` [1500], ``carrier_min_v`` [0.05], ``carrier_highpass_hz`` [4·f_max],
 ``vibration_rate_hz`` [10000], ``tooth_errors_gearbox_rad``/``tooth_errors_turbine_rad``
-[none: no ``/torque/twist_tooth``];
-``[torque.tracker]``: ``delta_rel`` [0.06], ``bandwidth_rel``
-[0.06], ``gain`` [0.15], ``step_s`` [0.005].
+[none: no ``/torque/twist_tooth``]. Optional ``[torque.tracker]`` keys: see ``TRACKER_KEYS``
+and ``stages.torque.tracker.FrequencyTracker`` for their defaults.
 """
 
 from __future__ import annotations
@@ -21,9 +20,9 @@ from .separate import Separate
 from .tracker import FrequencyTracker
 
 SENSORS = ("gearbox", "turbine")
-
-
 TABLE_KEYS = ("tooth_errors_gearbox_rad", "tooth_errors_turbine_rad")
+TRACKER_KEYS = ("delta_rel", "bandwidth_rel", "gain", "search_gain", "search_when", "step_s",
+                "envelope_s", "lock_step", "power_share")
 
 
 def _tooth_tables(r: TorqueRig) -> tuple[np.ndarray, np.ndarray] | None:
@@ -39,6 +38,7 @@ def _tooth_tables(r: TorqueRig) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def build(torque_rig: TorqueRig) -> list[Stage]:
+    """Separate and track each sensor, phase-difference the carriers, fuse into stiffness/torque."""
     r, tr = torque_rig, torque_rig.tracker
     ex, tex = r.extra, tr.extra
     out_rate = float(ex.get("output_rate_hz", 1000.0))
@@ -52,7 +52,7 @@ def build(torque_rig: TorqueRig) -> list[Stage]:
         stages.append(FrequencyTracker(
             f"/torque/{name}/vibration", f"/torque/tracker/{name}", f_min_hz=tr.f_min_hz,
             f_max_hz=tr.f_max_hz, f_init_hz=tr.f_start_hz, output_rate_hz=out_rate,
-            **{k: float(tex[k]) for k in ("delta_rel", "bandwidth_rel", "gain", "search_gain", "search_when", "step_s", "envelope_s", "lock_step", "power_share") if k in tex}))
+            **{k: float(tex[k]) for k in TRACKER_KEYS if k in tex}))
     stages.append(PhaseDifference("/torque/gearbox/carrier", "/torque/turbine/carrier",
                                   teeth=r.teeth, psi0=r.phase_offset_rad, output_rate_hz=out_rate,
                                   speed_min_rpm=float(ex.get("speed_min_rpm", 1500.0)),
@@ -62,5 +62,6 @@ def build(torque_rig: TorqueRig) -> list[Stage]:
     stages.append(StiffnessTorque("/torque/twist", "/torque/phase/flags",
                                   "/torque/tracker/gearbox/nu", "/torque/tracker/gearbox/lock",
                                   "/torque/tracker/turbine/nu", "/torque/tracker/turbine/lock",
-                                  k_j=r.k_j, amplitude_ratio=r.inertia_turbine * (i1 ** 2 / j1 + i2 ** 2 / j2)))
+                                  k_j=r.k_j,
+                                  amplitude_ratio=r.inertia_turbine * (i1 ** 2 / j1 + i2 ** 2 / j2)))
     return stages

@@ -131,8 +131,7 @@ class FrequencyTracker(Stage):
                  f_init_hz: float, output_rate_hz: float, delta_rel: float = 0.05,
                  bandwidth_rel: float = 0.05, gain: float = 0.016, search_gain: float = 0.1,
                  search_when: float = 0.8, step_s: float = 0.005, envelope_s: float = 0.04,
-                 lock_step: float = 0.2,
-                 power_share: float = 0.25):
+                 lock_step: float = 0.2, power_share: float = 0.25):
         self.inputs = (vibration,)
         self.outputs = tuple(f"{prefix}/{n}" for n in ("env_low", "env_mid", "env_high", "nu", "lock"))
         self.f_min, self.f_max, self.out_rate = f_min_hz, f_max_hz, output_rate_hz
@@ -170,8 +169,8 @@ class FrequencyTracker(Stage):
         env, nu, lock = tracker_kernel(
             chunk.samples.astype(np.float64), chunk.start, self.step, self.out_period, self.st,
             self.z, 1.0 / self.rate, self.f_min, self.f_max, self.delta_rel, self.bw_rel,
-            self.gain, self.search_gain, self.search_when, self.r_lock, self.power_share, self.ema_step,
-            self.ema_power, self.ema_env, self.settle_n)
+            self.gain, self.search_gain, self.search_when, self.r_lock, self.power_share,
+            self.ema_step, self.ema_power, self.ema_env, self.settle_n)
         first, _ = grid_range(chunk.start, chunk.stop, self.out_period)
         r = self.rate / self.out_period
         units = ("V", "V", "V", "Hz", "")
