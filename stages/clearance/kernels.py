@@ -106,21 +106,20 @@ def solve_in_place(m, r):
 
 
 @njit(cache=True)
-def fit_dip(ring, mask, lo, hi, t0, vertex, curvature, base, p, iters):
+def fit_dip(ring, mask, lo, hi, t0, vertex, curvature, base, p, iters, m, r):
     """Least-squares fit of the sensor's dip shape ``B - A·(1 + ((t - t0)/W)²)^(-p)`` over
     ring[lo..hi] (Gauss-Newton from a parabola's vertex and curvature and the gap level
     ``base``); returns (ok, t0, B - A), the bottom of the dip.
 
     Where a dip spans only a few samples a parabola is a poor model of its bottom (biased by a
     fixed fraction of the depth); the shape model is not, given the exponent ``p`` of the probe.
+    ``m`` (4, 4) and ``r`` (4) are work arrays.
     """
     b = base
     a = base - vertex
     if a <= 0.0 or curvature <= 0.0 or hi - lo < 4:
         return False, t0, vertex
     w = math.sqrt(a * p / curvature)
-    m = np.empty((4, 4))
-    r = np.empty(4)
     for _ in range(iters):
         s00 = s01 = s02 = s03 = s11 = s12 = s13 = s22 = s23 = s33 = 0.0
         r0 = r1 = r2 = r3 = 0.0
@@ -214,6 +213,8 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
     ndec = 0 if first_dec >= start + n else (start + n - 1 - first_dec) // decim + 1
     next_dec = first_dec
     opr_prev = fs[OPR_PREV]
+    work_m = np.empty((4, 4))
+    work_r = np.empty(4)
     dec = np.empty((ndec, 3))
     nb = 0
     ng = 0
@@ -321,7 +322,7 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                 if ok and shape_p > 0.0:
                     hd = max(3, int(0.2 * width + 0.5))
                     ok2, pos2, val2 = fit_dip(ring, mask, max(c - hd, ist[REGION], i - mask), min(c + hd, i),
-                                              pos, val, a2, fs[TOP], shape_p, 3)
+                                              pos, val, a2, fs[TOP], shape_p, 3, work_m, work_r)
                     # keep the shape fit only near the parabola's answer (else it did not converge)
                     if ok2 and abs(pos2 - pos) < 1.0 and abs(val2 - val) < 0.03 * (fs[TOP] - val):
                         pos, val = pos2, val2
