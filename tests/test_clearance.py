@@ -273,3 +273,25 @@ def test_untrusted_samples_give_flagged_nan_not_garbage():
     inputs = {probe.topic: Chunk(probe.topic, 0, s.rate_hz, code[:30000], "code"),
               probe.opr_topic: Chunk(probe.opr_topic, 0, s.rate_hz, sim.opr[:30000], "V")}
     assert_chunk_invariant(lambda: build(probe), inputs)
+
+
+def test_seed_workflow_calibrate_then_measure_the_demo(tmp_path):
+    """Calibration recording -> calibrate -> replay the shipped demo with that rig."""
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1] / "recordings"
+    cal, rig, res = tmp_path / "cal.mcap", tmp_path / "rig.toml", tmp_path / "res.mcap"
+    assert main(["simulate", "clearance", "--scenario", str(root / "scenarios" / "clearance_calibration.toml"),
+                 "--out", str(cal)]) == 0
+    assert main(["calibrate", "clearance", str(cal), "--out", str(rig)]) == 0
+    assert main(["replay", str(root / "clearance_demo.mcap"), "--rig", str(rig), "--out", str(res),
+                 "--end", "0.4", "--quiet"]) == 0
+    _, rec = load(root / "clearance_demo.mcap")
+    truth = dict(rec["/truth/ecs1/passages"])
+    _, out = load(res)
+    got = dict(out["/clearance/ecs1/passages"])
+    for t in (truth, got):
+        t["index"] = np.round(t.pop("t_ns") / 1000).astype(np.int64)
+    keep = truth["index"] < 400_000
+    sc = score_passages(got, {k: v[keep] for k, v in truth.items()}, 48)
+    assert sc.matched >= sc.truth - 2 and sc.slips == 0
+    assert sc.rms_um <= 15.0 and abs(sc.mean_um) <= 5.0
