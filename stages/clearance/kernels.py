@@ -16,16 +16,15 @@ from numba import njit
 
 # --- detector state: float slots -------------------------------------------------------------
 TOP, BOTTOM, EXT_VAL, PB_VAL, PB_POS, PB_GAP, LAST_GAP, PERIOD, LAST_POS = 0, 1, 2, 3, 4, 5, 6, 7, 8
-E1, E2, E3, C1, C2, C3, OPR_PREV, PB_OPR_REF, PB_OPR_T, PB_OPR_N, PB_WIDTH, PB_FLAGS, DEPTH = range(9, 22)
-LEVEL = 22
-N_FSTATE = 23
+E1, E2, E3, C1, C2, C3, OPR_PREV, PB_OPR_REF, PB_OPR_T, PB_OPR_N, PB_FLAGS, DEPTH, LEVEL = range(9, 22)
+N_FSTATE = 22
 # --- detector state: int slots ---------------------------------------------------------------
 MODE, EXT_IDX, REGION, PENDING, NEXT, GAP_FULL, OPR_HIGH, STARTED = range(8)
 N_ISTATE = 8
 ACQUIRE, IN_GAP, IN_BLADE = 0, 1, 2
 # --- blade event columns ---------------------------------------------------------------------
-B_INDEX, B_FRAC, B_CODE, B_GAP_BEFORE, B_GAP_AFTER, B_FLAGS, B_OPR_REF, B_OPR_T, B_OPR_N, B_WIDTH = range(10)
-N_BCOLS = 10
+B_INDEX, B_FRAC, B_CODE, B_GAP_BEFORE, B_GAP_AFTER, B_FLAGS, B_OPR_REF, B_OPR_T, B_OPR_N = range(9)
+N_BCOLS = 9
 # --- flag bits (blade events and passages) ---------------------------------------------------
 FLAG_BLADE_FIT = 1       # blade extremum: parabola failed, raw sample extreme used
 FLAG_GAP_FIT = 2         # a gap extremum: parabola failed, raw sample extreme used
@@ -334,7 +333,6 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                 fs[PB_VAL] = val
                 fs[PB_POS] = pos
                 fs[PB_GAP] = fs[LAST_GAP]
-                fs[PB_WIDTH] = width
                 fs[PB_FLAGS] = flags
                 # the last once-per-revolution edge before the blade
                 if fs[E1] == fs[E1] and fs[E1] <= pos:
@@ -419,7 +417,6 @@ def _emit_blade(bev, nb, fs, gap_after, extra_flags):
     bev[nb, B_OPR_REF] = fs[PB_OPR_REF]
     bev[nb, B_OPR_T] = fs[PB_OPR_T]
     bev[nb, B_OPR_N] = fs[PB_OPR_N]
-    bev[nb, B_WIDTH] = fs[PB_WIDTH]
     return nb + 1
 
 
