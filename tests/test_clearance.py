@@ -295,3 +295,18 @@ def test_seed_workflow_calibrate_then_measure_the_demo(tmp_path):
     sc = score_passages(got, {k: v[keep] for k, v in truth.items()}, 48)
     assert sc.matched >= sc.truth - 2 and sc.slips == 0
     assert sc.rms_um <= 15.0 and abs(sc.mean_um) <= 5.0
+
+
+@pytest.mark.parametrize("opr", [True, False])
+def test_a_blade_without_tip_is_skipped_without_slips(opr):
+    s = ClearanceScenario(seed=351, duration_s=0.1, blades=30, pitch_mm=24.0, rpm_start=14000, rpm_end=14000,
+                          opr=opr, broken_blades=[7])
+    sim = simulate(s)
+    probe, out = run_chain(sim)
+    res = columns(out["/clearance/ecs1/passages"])
+    sc = score_passages(res, sim.truth, s.blades)
+    assert sc.extra == 0 and sc.slips == 0 and sc.matched >= sc.truth - 2
+    assert 7 not in sim.truth["blade"]
+    if opr:
+        assert 7 not in res["blade"]
+    assert sc.rms_um <= 15.0

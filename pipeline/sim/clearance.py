@@ -38,6 +38,7 @@ from .eddy_sensor import EddySensor, rotor_inductance
 CAL_GRID_MM = np.round(np.arange(0.3, 3.0001, 0.05), 4)
 TRUTH_TEMP_RATE_HZ = 1000.0
 SETPOINT_RATE_HZ = 1000.0
+BROKEN_MM = 50.0   # a blade without its tip: out of the sensor's reach
 
 
 @dataclass
@@ -59,6 +60,7 @@ class ClearanceScenario:
     clearance_end_mm: float = 1.2
     closing_tau_s: float = 0.2
     blade_offset_mm: float = 0.04       # std of the per-blade clearance offsets
+    broken_blades: list = field(default_factory=list)  # blades without a tip (no dip, no truth)
     a_start: float = 0.0
     a_end: float = 0.05
     noise_codes: float = 3.0
@@ -124,6 +126,7 @@ def draw_rotor(s: ClearanceScenario) -> Rotor:
     b = np.arange(s.blades)
     theta = -2 * np.pi * b / s.blades + rng.normal(0, s.pitch_error_mm, s.blades) / s.radius_mm
     offsets = rng.normal(0, s.blade_offset_mm, s.blades) if s.kind == "bench" else np.zeros(s.blades)
+    offsets[np.asarray(s.broken_blades, dtype=np.int64)] = BROKEN_MM
     return Rotor(theta, offsets, float(rng.uniform(0, 2 * np.pi)))
 
 
@@ -185,7 +188,7 @@ def passages(s: ClearanceScenario, rotor: Rotor) -> dict[str, np.ndarray]:
     rev = np.floor((phi + half) / (2 * np.pi)) - (np.floor((rotor.phi0 + half) / (2 * np.pi)) + 1)
     clearance = nominal_clearance(s, t) + rotor.offsets_mm[blade]
     index = np.round(t * s.rate_hz).astype(np.int64)
-    keep = (index >= 0) & (index < round(s.duration_s * s.rate_hz))
+    keep = (index >= 0) & (index < round(s.duration_s * s.rate_hz)) & (rotor.offsets_mm[blade] < BROKEN_MM)
     return {"index": index[keep], "blade": blade[keep].astype(np.int32),
             "revolution": rev[keep].astype(np.int64), "clearance_mm": clearance[keep], "t_s": t[keep]}
 
