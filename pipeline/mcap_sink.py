@@ -110,8 +110,10 @@ class McapSink:
             x, k = x[take:], k + take
             if k >= limit:
                 self._flush(b)
+        prev_end = b.end_ns
         b.end_ns = index_to_ns(item.origin_ns, item.stop, item.rate_hz)
-        self._sync(b.end_ns, item.origin_ns)
+        if prev_end is None or (b.end_ns - item.origin_ns) // NS_PER_S != (prev_end - item.origin_ns) // NS_PER_S:
+            self._sync(b.end_ns, item.origin_ns)  # whole seconds change only when a topic crosses one
 
     def complete_ns(self) -> int | None:
         """Recording time up to which every sample topic being written is complete.
