@@ -30,6 +30,7 @@ class PassageDetector(Stage):
         self.outputs = (f"{p}/blade_extremes", f"{p}/gap_extremes", f"{p}/baseline", f"{p}/threshold")
         self.prm = np.array([probe_param(probe, k) for k in (
             "detect_enter", "detect_exit", "detect_min_dip_codes", "fit_blade_fraction", "fit_gap_fraction", "opr_high_v", "opr_low_v", "dip_shape_exponent")])
+        self.shape = K.shape_table(probe_param(probe, "dip_shape_exponent"))
         self.fs, self.ist = K.new_detector_state()
         self.ring = np.zeros(RING)
         self.decim = 0
@@ -40,7 +41,7 @@ class PassageDetector(Stage):
         has_opr = opr is not None
         o = opr.samples if has_opr else np.empty(0, np.float32)
         bev, gev, dec, wm = K.detect_kernel(code.samples, code.start, o, has_opr, self.fs, self.ist,
-                                            self.ring, self.prm, self.decim)
+                                            self.ring, self.prm, self.decim, self.shape)
         rate, org = code.rate_hz, code.origin_ns
         gb, ga = bev[:, K.B_GAP_BEFORE], bev[:, K.B_GAP_AFTER]
         with np.errstate(invalid="ignore"):

@@ -16,8 +16,8 @@ from numba import njit
 
 # --- detector state: float slots -------------------------------------------------------------
 TOP, BOTTOM, EXT_VAL, PB_VAL, PB_POS, PB_GAP, LAST_GAP, PERIOD, LAST_POS = 0, 1, 2, 3, 4, 5, 6, 7, 8
-E1, E2, E3, C1, C2, C3, OPR_PREV, PB_OPR_REF, PB_OPR_T, PB_OPR_N, PB_FLAGS, DEPTH, LEVEL = range(9, 22)
-N_FSTATE = 22
+E1, E2, E3, C1, C2, C3, OPR_PREV, PB_OPR_REF, PB_OPR_T, PB_OPR_N, PB_FLAGS, DEPTH = range(9, 21)
+N_FSTATE = 21
 # --- detector state: int slots ---------------------------------------------------------------
 MODE, EXT_IDX, REGION, PENDING, NEXT, GAP_FULL, OPR_HIGH, STARTED = range(8)
 N_ISTATE = 8
@@ -33,11 +33,22 @@ FLAG_NO_GAP_AFTER = 8    # no gap extremum after the blade (a gap in the input f
 FLAG_UNNUMBERED = 16     # blade number unknown (before the first once-per-revolution pulse)
 FLAG_OUT_OF_RANGE = 32   # ΔC outside the calibration curves: clearance NaN
 FLAG_NO_CALIBRATION = 64  # the rig has no calibration table: clearance NaN
+# --- the dip shape (1 + u)^-p, u = v², tabulated for the fit ----------------------------------
+SHAPE_U_MAX = 16.0
+SHAPE_STEPS = 4096
+
+
+def shape_table(p: float) -> np.ndarray:
+    """(1 + u)^-p on SHAPE_STEPS + 1 points of u in [0, SHAPE_U_MAX] (linear interpolation of it
+    is exact to 2e-6 relative); empty when p is 0 (no shape fit)."""
+    if p <= 0:
+        return np.empty(0)
+    return (1.0 + np.linspace(0.0, SHAPE_U_MAX, SHAPE_STEPS + 1)) ** -p
 
 
 def new_detector_state():
     f = np.zeros(N_FSTATE)
-    f[[TOP, BOTTOM, PB_GAP, LAST_GAP, LAST_POS, E1, E2, E3, C1, C2, C3, LEVEL]] = np.nan
+    f[[TOP, BOTTOM, PB_GAP, LAST_GAP, LAST_POS, E1, E2, E3, C1, C2, C3]] = np.nan
     i = np.zeros(N_ISTATE, dtype=np.int64)
     return f, i
 
@@ -105,15 +116,16 @@ def solve_in_place(m, r):
 
 
 @njit(cache=True)
-def fit_dip(ring, mask, lo, hi, t0, vertex, curvature, base, p, iters, m, r):
+def fit_dip(ring, mask, lo, hi, t0, vertex, curvature, base, p, tab, iters, m, r):
     """Least-squares fit of the sensor's dip shape ``B - A·(1 + ((t - t0)/W)²)^(-p)`` over
     ring[lo..hi] (Gauss-Newton from a parabola's vertex and curvature and the gap level
     ``base``); returns (ok, t0, B - A), the bottom of the dip.
 
     Where a dip spans only a few samples a parabola is a poor model of its bottom (biased by a
     fixed fraction of the depth); the shape model is not, given the exponent ``p`` of the probe.
-    ``m`` (4, 4) and ``r`` (4) are work arrays.
+    ``tab``: :func:`shape_table` of ``p``; ``m`` (4, 4) and ``r`` (4) are work arrays.
     """
+    inv_step = SHAPE_STEPS / SHAPE_U_MAX
     b = base
     a = base - vertex
     if a <= 0.0 or curvature <= 0.0 or hi - lo < 4:
@@ -124,8 +136,14 @@ def fit_dip(ring, mask, lo, hi, t0, vertex, curvature, base, p, iters, m, r):
         r0 = r1 = r2 = r3 = 0.0
         for j in range(lo, hi + 1):
             v = (j - t0) / w
-            q = 1.0 + v * v
-            sh = math.exp(-p * math.log(q))
+            u = v * v
+            q = 1.0 + u
+            if u < SHAPE_U_MAX:
+                x = u * inv_step
+                k = int(x)
+                sh = tab[k] + (x - k) * (tab[k + 1] - tab[k])
+            else:
+                sh = math.exp(-p * math.log(q))
             g = a * 2.0 * p * v * sh / q / w
             e = ring[j & mask] - (b - a * sh)
             j1, j2, j3 = -sh, -g, -g * v
@@ -182,7 +200,7 @@ def _extremum(ring, mask, lo, hi, c, cval, sign):
 
 
 @njit(cache=True)
-def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
+def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim, shape_tab):
     """Blade passages on a code stream: adaptive hysteresis thresholds, fitted extremes.
 
     The thresholds are relative to the current gap, so a drifting baseline does not move them:
@@ -193,10 +211,12 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
     for four blade periods) arms once the code has spanned ``prm[2]`` codes. At each blade exit
     a parabola is fitted over ``±prm[3]·width`` samples around the lowest sample (the extreme of
     noisy samples is biased, the vertex of the fit is not), refined by the dip-shape fit
-    :func:`fit_dip` when the probe's exponent ``prm[7]`` is known; at each gap end a parabola over
-    ``±prm[4]·length`` samples gives the code in the middle of the gap (position II). A blade event is emitted with the gap extremes on both sides once the gap
-    after it ends. ``opr``: once-per-revolution TTL, rising edges at ``prm[5]`` V with hysteresis
-    to ``prm[6]`` V; each blade carries the last edge before it, the revolution period and count.
+    :func:`fit_dip` when the probe's exponent ``prm[7]`` is known (``shape_tab``: its
+    :func:`shape_table`); at each gap end a parabola over ``±prm[4]·length`` samples gives the
+    code in the middle of the gap (position II). A blade event is emitted with the gap codes on
+    both sides once the gap after it ends. ``opr``: once-per-revolution TTL, rising edges at
+    ``prm[5]`` V with hysteresis to ``prm[6]`` V; each blade carries the last edge before it, the
+    revolution period and count.
 
     Returns (blade events [n, N_BCOLS], gap events [n, 3] (index, frac, code), decimated
     [n, 3] (index, top, enter level), watermark).
@@ -230,8 +250,14 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
         if i == next_dec:  # the state before sample i, on the global grid
             next_dec += decim
             dec[nd, 0] = i
-            dec[nd, 1] = fs[EXT_VAL] if ist[MODE] == IN_GAP else fs[TOP]
-            dec[nd, 2] = fs[LEVEL]
+            md = ist[MODE]
+            dec[nd, 1] = fs[EXT_VAL] if md == IN_GAP else fs[TOP]
+            if md == IN_GAP:
+                dec[nd, 2] = fs[EXT_VAL] - f_in * fs[DEPTH]
+            elif md == IN_BLADE:
+                dec[nd, 2] = fs[EXT_VAL] + f_out * (fs[TOP] - fs[EXT_VAL])
+            else:
+                dec[nd, 2] = fs[BOTTOM] + f_in * (fs[TOP] - fs[BOTTOM])
             nd += 1
         if has_opr:
             o = float(opr[k])
@@ -241,16 +267,14 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                 opr_prev = o
         if v != v:  # an untrusted sample (NaN from the source's checks): no state update
             continue
-        if fs[TOP] != fs[TOP]:
-            fs[TOP] = v
-            fs[BOTTOM] = v
         mode = ist[MODE]
-        level = v
         if mode == ACQUIRE:
+            if fs[TOP] != fs[TOP]:
+                fs[TOP] = v
+                fs[BOTTOM] = v
             fs[TOP] = max(fs[TOP], v)
             fs[BOTTOM] = min(fs[BOTTOM], v)
             span = fs[TOP] - fs[BOTTOM]
-            level = fs[BOTTOM] + f_in * span
             if span > min_span and v > fs[BOTTOM] + f_out * span:
                 fs[DEPTH] = span
                 ist[MODE] = IN_GAP
@@ -321,7 +345,7 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                 if ok and shape_p > 0.0:
                     hd = max(3, int(0.2 * width + 0.5))
                     ok2, pos2, val2 = fit_dip(ring, mask, max(c - hd, ist[REGION], i - mask), min(c + hd, i),
-                                              pos, val, a2, fs[TOP], shape_p, 3, work_m, work_r)
+                                              pos, val, a2, fs[TOP], shape_p, shape_tab, 3, work_m, work_r)
                     # keep the shape fit only near the parabola's answer (else it did not converge)
                     if ok2 and abs(pos2 - pos) < 1.0 and abs(val2 - val) < 0.03 * (fs[TOP] - val):
                         pos, val = pos2, val2
@@ -356,7 +380,6 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim):
                 ist[EXT_IDX] = i
                 fs[EXT_VAL] = v
                 ist[GAP_FULL] = 1
-        fs[LEVEL] = level
     fs[OPR_PREV] = opr_prev
     if n > 0:
         ist[NEXT] = start + n
