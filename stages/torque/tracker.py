@@ -3,7 +3,9 @@
 Three resonant filters (eq. 18) centred at Ω = ν−Δ, ν, ν+Δ. Each is the pole pair of
 x'' + k_Φ·x' + Ω²·x = k_Φ·u discretised impulse-invariantly and kept as its positive-frequency
 pole: z ← r·e^{iΩT}·z + (1−r)·u with r = e^{−k_Φ·T/2}, so that 2|z| is the filter's envelope x̄
-(unit gain at resonance); the envelopes' squares are smoothed over ``envelope_s``.
+(unit gain at resonance); the envelopes' squares are smoothed over ``envelope_s``. All three
+share one k_Φ = 2π·``bandwidth_rel``·ν, as in eq. 18: a bandwidth proportional to each Ω would
+make the upper filter wider than the lower one, so a line at ν would pull ν upwards.
 
 On a fixed grid of samples (every ``step_s`` of the global index) the centre moves by eq. 20,
 ν ← ν + a·Δ·m, where m is the envelope difference x̄3 − x̄1 (eq. 19) turned into an offset in
@@ -74,7 +76,7 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
     nu = st[NU]
     for q in range(3):
         om = nu * (1.0 + (q - 1) * delta_rel)
-        r = math.exp(-math.pi * bw_rel * om * dt)
+        r = math.exp(-math.pi * bw_rel * nu * dt)
         pr[q] = r * math.cos(2.0 * math.pi * om * dt)
         pi_[q] = r * math.sin(2.0 * math.pi * om * dt)
         g[q] = 1.0 - r
@@ -108,7 +110,7 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
             st[NU] = nu
             for q in range(3):
                 om = nu * (1.0 + (q - 1) * delta_rel)
-                r = math.exp(-math.pi * bw_rel * om * dt)
+                r = math.exp(-math.pi * bw_rel * nu * dt)
                 pr[q] = r * math.cos(2.0 * math.pi * om * dt)
                 pi_[q] = r * math.sin(2.0 * math.pi * om * dt)
                 g[q] = 1.0 - r
