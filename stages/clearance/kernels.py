@@ -174,7 +174,7 @@ def fit_dip(ring, mask, lo, hi, t0, vertex, curvature, base, p, tab, iters, m, r
         w += r[3]
         if not (a > 0.0 and w > 0.0 and t0 >= lo - 1.0 and t0 <= hi + 1.0):
             return False, t0, vertex
-        if abs(r[0] - r[1]) < 1e-2 and abs(r[2]) < 1e-3:  # the bottom moved < 0.01 code
+        if abs(r[0] - r[1]) < 0.05 and abs(r[2]) < 0.01:  # the bottom moved < 0.05 code
             break
     return True, t0, b - a
 
