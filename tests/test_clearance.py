@@ -173,6 +173,13 @@ def test_numbering_survives_missed_and_doubled_detections():
     blade, rev, ok = K.number_kernel(p, ref, np.full(len(p), period * n_blades), cnt, n_blades, True, 0.5,
                                      K.new_numbering_state())
     assert np.array_equal(blade[ok], truth[ok] % n_blades) and np.array_equal(rev[ok], truth[ok] // n_blades)
+    # a blade missing from every revolution, and the stream starting across the gap it leaves
+    q = 1000.0 + period * np.flatnonzero(np.arange(70) % n_blades != 3)[2:]
+    nan = np.full(len(q), np.nan)
+    blade, rev, ok = K.number_kernel(q, nan, nan, nan, n_blades, False, 0.5, K.new_numbering_state())
+    steps = np.round(np.diff(q) / period).astype(int)
+    # the first step is taken as one pitch (nothing tells otherwise); every later one is right
+    assert ok.all() and np.array_equal(np.diff(blade + n_blades * rev)[1:], steps[1:])
 
 
 def test_circuit_inversion_kernel_matches_the_model():

@@ -19,8 +19,8 @@ TOP, BOTTOM, EXT_VAL, PB_VAL, PB_POS, PB_GAP, LAST_GAP, PERIOD, LAST_POS = 0, 1,
 E1, E2, E3, C1, C2, C3, OPR_PREV, PB_OPR_REF, PB_OPR_T, PB_OPR_N, PB_FLAGS, DEPTH = range(9, 21)
 N_FSTATE = 21
 # --- detector state: int slots ---------------------------------------------------------------
-MODE, EXT_IDX, REGION, PENDING, NEXT, GAP_FULL, OPR_HIGH, STARTED = range(8)
-N_ISTATE = 8
+MODE, EXT_IDX, REGION, PENDING, NEXT, GAP_FULL, OPR_HIGH, STARTED, REJECTS = range(9)
+N_ISTATE = 9
 ACQUIRE, IN_GAP, IN_BLADE = 0, 1, 2
 # --- blade event columns ---------------------------------------------------------------------
 B_INDEX, B_FRAC, B_CODE, B_GAP_BEFORE, B_GAP_AFTER, B_FLAGS, B_OPR_REF, B_OPR_T, B_OPR_N = range(9)
@@ -370,10 +370,14 @@ def detect_kernel(x, start, opr, has_opr, fs, ist, ring, prm, decim, shape_tab):
                     fs[DEPTH] += 0.2 * (fs[TOP] - val - fs[DEPTH])
                 if fs[LAST_POS] == fs[LAST_POS]:
                     dt = pos - fs[LAST_POS]
-                    if fs[PERIOD] <= 0:
-                        fs[PERIOD] = dt
-                    elif 0.6 * fs[PERIOD] < dt < 1.4 * fs[PERIOD]:
+                    if 0.6 * fs[PERIOD] < dt < 1.4 * fs[PERIOD]:
                         fs[PERIOD] += 0.05 * (dt - fs[PERIOD])
+                        ist[REJECTS] = 0
+                    else:  # a missed or doubled blade, or a wrong start: three in a row restart it
+                        ist[REJECTS] += 1
+                        if fs[PERIOD] <= 0 or ist[REJECTS] >= 3:
+                            fs[PERIOD] = dt
+                            ist[REJECTS] = 0
                 fs[LAST_POS] = pos
                 ist[MODE] = IN_GAP
                 ist[REGION] = i
@@ -443,9 +447,9 @@ def _emit_blade(bev, nb, fs, gap_after, extra_flags):
     return nb + 1
 
 
-# --- numbering state: float [prev_pos, period, prev_blade, prev_rev, started] ----------------
+# --- numbering state: float [prev_pos, period, prev_blade, prev_rev, started, rejects] -------
 def new_numbering_state():
-    return np.array([np.nan, 0.0, -1.0, -1.0, 0.0])
+    return np.array([np.nan, 0.0, -1.0, -1.0, 0.0, 0.0])
 
 
 @njit(cache=True)
@@ -469,7 +473,13 @@ def number_kernel(pos, opr_ref, opr_t, opr_n, blades, use_opr, opr_offset, st):
             if st[1] <= 0:
                 k = 1
             else:
-                k = int(math.floor(dt / st[1] + 0.5))
+                ratio = dt / st[1]
+                k = int(math.floor(ratio + 0.5))
+                # far from a whole number of blades: the period itself is wrong (it started on a
+                # missed or doubled passage); three such steps in a row restart it
+                st[5] = st[5] + 1.0 if abs(ratio - k) > 0.25 else 0.0
+                if st[5] >= 3:
+                    st[1], st[5], k = dt, 0.0, 1
             if k == 0:
                 keep[e] = False
                 continue
