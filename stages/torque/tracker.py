@@ -13,12 +13,16 @@ units of Δ by the curvature of the three envelopes (a Newton step: 1/x̄² of a
 a parabola in Ω, whose vertex is the line centre), limited to ±1. The ratio makes the step
 independent of the vibration amplitude (which varies by up to 90 %). While the middle filter is
 persistently not the largest (the smoothed share of non-centred steps above ``search_when``),
-ν searches: full steps of ``search_gain``·Δ towards the larger outer envelope. ν is clamped to
+ν searches: steps of ``search_gain``·Δ towards the larger outer envelope, or of the smaller
+``reacquire_gain``·Δ once the tracker has been locked since the last restart (a noise-driven line
+often looks off-centre for a while when the drive is weak; a full-speed search then ran ν several
+per cent away, and the slow tracking gain took most of a second to bring it back). ν is clamped to
 [f_min, f_max]; Δ and k_Φ are fixed fractions of ν (``delta_rel``, ``bandwidth_rel``).
 
 Lock (the paper's |u − x2'| ≤ ε, normalised): the middle filter holds a large share of the input
 power (x̄2² ≥ ``power_share``·2·mean(u²)), its envelope is the largest of the three, the share of
 non-centred steps is below ``lock_step``, and ν is not at a clamp.
+After a gap or NaN the filters restart (ν kept) and the next search is a full-speed one again.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from pipeline.errors import UserError
 
 from .grid import grid_range
 
-NU, MSU, EMA_R, SETTLE, P1, P2, P3 = range(7)  # scalar state; z (3 complex) is a (3, 2) array
+NU, MSU, EMA_R, SETTLE, P1, P2, P3, FOUND = range(8)  # scalar state; z (3 complex) is a (3, 2) array
 
 
 @njit(cache=True, error_model="numpy")
@@ -58,7 +62,7 @@ def _centre_step(p1, p2, p3):
 @njit(cache=True, error_model="numpy")
 def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_rel, bw_rel, gain,
                    search_gain, search_when, r_lock, power_share, ema_step, ema_power, ema_env,
-                   settle_n):
+                   settle_n, reacquire_gain):
     """Run the three filters over ``u`` (from index ``start``); update ν on the step grid.
 
     Returns, on the output grid (``index % out_period == 0``): the envelopes x̄1, x̄2, x̄3, ν (Hz)
@@ -89,6 +93,7 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
             st[P1:P3 + 1] = 0.0
             st[EMA_R] = 1.0
             st[SETTLE] = settle_n
+            st[FOUND] = 0.0
         else:
             for q in range(3):
                 re = pr[q] * z[q, 0] - pi_[q] * z[q, 1] + g[q] * x
@@ -105,7 +110,10 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
         if i % step == 0 and st[SETTLE] == 0 and st[P1] > 0.0 and st[P2] > 0.0 and st[P3] > 0.0:
             move, centred = _centre_step(st[P1], st[P2], st[P3])
             st[EMA_R] += ema_step * ((0.0 if centred else 1.0) - st[EMA_R])
-            a = search_gain if st[EMA_R] > search_when else gain
+            if st[EMA_R] > search_when:  # once locked, a lost line is searched for gently
+                a = reacquire_gain if st[FOUND] > 0 else search_gain
+            else:
+                a = gain
             nu = min(max(nu + a * delta_rel * nu * move, f_min), f_max)  # eq. 20 and the clamp
             st[NU] = nu
             for q in range(3):
@@ -123,6 +131,8 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
                       and e[1] * e[1] >= power_share * 2.0 * st[MSU]
                       and f_min < nu < f_max)
             lock_out[m] = 1 if locked else 0
+            if locked:
+                st[FOUND] = 1.0
     return env, nu_out, lock_out
 
 
@@ -131,16 +141,16 @@ class FrequencyTracker(Stage):
 
     def __init__(self, vibration: str, prefix: str, *, f_min_hz: float, f_max_hz: float,
                  f_init_hz: float, output_rate_hz: float, delta_rel: float = 0.05,
-                 bandwidth_rel: float = 0.05, gain: float = 0.016, search_gain: float = 0.1,
-                 search_when: float = 0.8, step_s: float = 0.005, envelope_s: float = 0.04,
+                 bandwidth_rel: float = 0.05, gain: float = 0.024, search_gain: float = 0.1,
+                 reacquire_gain: float = 0.02, search_when: float = 0.8, step_s: float = 0.005, envelope_s: float = 0.04,
                  lock_step: float = 0.2, power_share: float = 0.25):
         self.inputs = (vibration,)
         self.outputs = tuple(f"{prefix}/{n}" for n in ("env_low", "env_mid", "env_high", "nu", "lock"))
         self.f_min, self.f_max, self.out_rate = f_min_hz, f_max_hz, output_rate_hz
         self.delta_rel, self.bw_rel, self.gain, self.step_s = delta_rel, bandwidth_rel, gain, step_s
         self.search_gain, self.search_when, self.envelope_s = search_gain, search_when, envelope_s
-        self.r_lock, self.power_share = lock_step, power_share
-        self.st = np.array([f_init_hz, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+        self.r_lock, self.power_share, self.reacquire_gain = lock_step, power_share, reacquire_gain
+        self.st = np.array([f_init_hz, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
         self.z = np.zeros((3, 2))
         self.rate = None
         self.next_start = None
@@ -164,7 +174,7 @@ class FrequencyTracker(Stage):
             self._setup(chunk.rate_hz)
         if len(chunk) and self.next_start is not None and chunk.start != self.next_start:
             self.z[:] = 0.0  # a gap: keep ν, restart the filters and the lock evidence
-            self.st[MSU], self.st[EMA_R], self.st[SETTLE] = 0.0, 1.0, self.settle_n
+            self.st[MSU], self.st[EMA_R], self.st[SETTLE], self.st[FOUND] = 0.0, 1.0, self.settle_n, 0.0
             self.st[P1:P3 + 1] = 0.0
         if len(chunk):
             self.next_start = chunk.stop
@@ -172,7 +182,7 @@ class FrequencyTracker(Stage):
             chunk.samples.astype(np.float64), chunk.start, self.step, self.out_period, self.st,
             self.z, 1.0 / self.rate, self.f_min, self.f_max, self.delta_rel, self.bw_rel,
             self.gain, self.search_gain, self.search_when, self.r_lock, self.power_share,
-            self.ema_step, self.ema_power, self.ema_env, self.settle_n)
+            self.ema_step, self.ema_power, self.ema_env, self.settle_n, self.reacquire_gain)
         first, _ = grid_range(chunk.start, chunk.stop, self.out_period)
         r = self.rate / self.out_period
         units = ("V", "V", "V", "Hz", "")
