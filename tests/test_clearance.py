@@ -78,7 +78,7 @@ def test_every_passage_detected_once_and_numbered_without_slips(scored):
         first_pulse = np.flatnonzero(sim.truth["revolution"] >= 0)[0]
         assert ours.unnumbered <= first_pulse  # only the passages before the first pulse
     else:
-        assert ours.unnumbered == 0
+        assert ours.unnumbered <= 3  # the first passages, while the blade period is measured
 
 
 def test_clearance_error_within_15um_rms_and_5um_mean(scored):
@@ -160,13 +160,17 @@ def test_numbering_survives_missed_and_doubled_detections():
     pos = 1000.0 + period * np.arange(60)
     keep = np.ones(60, bool)
     keep[[17, 40, 41]] = False                      # three missed passages
-    p = np.sort(np.r_[pos[keep], pos[25] + 3.0])     # and a doubled one
+    extra = [pos[25] + 3.0, pos[31] + 0.5 * period]   # a doubled one and a spurious one mid-gap
+    p = np.sort(np.r_[pos[keep], extra])
     nan = np.full(len(p), np.nan)
     blade, rev, ok = K.number_kernel(p, nan, nan, nan, n_blades, False, 0.5, K.new_numbering_state())
     truth = np.round((p - 1000.0) / period).astype(int)
-    assert ok.sum() == len(p) - 1 and not ok[np.searchsorted(p, pos[25] + 3.0)]
-    assert np.array_equal(blade[ok], truth[ok] % n_blades)
-    assert np.array_equal(rev[ok], truth[ok] // n_blades)
+    assert ok.sum() == len(p) - 2 and not ok[np.searchsorted(p, extra)].any()
+    assert np.all(blade[:3] == -1)  # while the blade period is measured
+    num = ok & (blade >= 0)
+    assert num.sum() == ok.sum() - 3
+    assert np.array_equal(blade[num], truth[num] % n_blades)
+    assert np.array_equal(rev[num], truth[num] // n_blades)
     # with the once-per-revolution pulse half a pitch before blade 0
     ref = 1000.0 - period / 2 + period * n_blades * ((p - 1000.0 + period / 2) // (period * n_blades))
     cnt = 1 + (p - 1000.0 + period / 2) // (period * n_blades)
@@ -178,8 +182,9 @@ def test_numbering_survives_missed_and_doubled_detections():
     nan = np.full(len(q), np.nan)
     blade, rev, ok = K.number_kernel(q, nan, nan, nan, n_blades, False, 0.5, K.new_numbering_state())
     steps = np.round(np.diff(q) / period).astype(int)
-    # the first step is taken as one pitch (nothing tells otherwise); every later one is right
-    assert ok.all() and np.array_equal(np.diff(blade + n_blades * rev)[1:], steps[1:])
+    assert ok.all() and np.all(blade[:3] == -1)
+    assert np.array_equal(np.diff(blade + n_blades * rev)[3:], steps[3:])
+    assert blade[3] + n_blades * rev[3] == steps[:3].sum()  # numbered from the first blade seen
 
 
 def test_circuit_inversion_kernel_matches_the_model():

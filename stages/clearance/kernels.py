@@ -447,19 +447,26 @@ def _emit_blade(bev, nb, fs, gap_after, extra_flags):
     return nb + 1
 
 
-# --- numbering state: float [prev_pos, period, prev_blade, prev_rev, started, rejects] -------
+# --- numbering state: float [prev_pos, period, prev_blade, prev_rev, seen, rejects, first 4 pos]
+NUM_WARMUP = 4
+
+
 def new_numbering_state():
-    return np.array([np.nan, 0.0, -1.0, -1.0, 0.0, 0.0])
+    st = np.full(6 + NUM_WARMUP, np.nan)
+    st[1:6] = (0.0, -1.0, -1.0, 0.0, 0.0)
+    return st
 
 
 @njit(cache=True)
 def number_kernel(pos, opr_ref, opr_t, opr_n, blades, use_opr, opr_offset, st):
-    """Blade number and revolution of each passage; ``keep`` False for a doubled detection.
+    """Blade number and revolution of each passage; ``keep`` False for a doubled or spurious
+    detection (one that falls more than a quarter pitch off the blade positions).
 
     With the once-per-revolution pulse: blade = round((t - t_opr)/T_rev·N - offset) (a missed or
     doubled detection cannot shift the others). Without it: the first blade seen is blade 0 and
-    each passage advances by round(Δt/T_blade), T_blade averaged over about a revolution, so a
-    missed passage or a gap in the input skips the right number of blades.
+    each passage advances by round(Δt/T_blade), so a missed passage or a gap in the input skips
+    the right number of blades. T_blade starts as the median of the first three intervals (the
+    first NUM_WARMUP - 1 passages stay unnumbered) and is then averaged over about a revolution.
     """
     n = len(pos)
     blade = np.full(n, -1, dtype=np.int32)
@@ -467,35 +474,51 @@ def number_kernel(pos, opr_ref, opr_t, opr_n, blades, use_opr, opr_offset, st):
     keep = np.ones(n, dtype=np.bool_)
     for e in range(n):
         p = pos[e]
+        seen = int(st[4])
         k = 0
-        if st[0] == st[0]:
+        if seen < NUM_WARMUP:
+            st[6 + seen] = p
+            st[4] = seen + 1
+            if seen + 1 == NUM_WARMUP:
+                d1, d2, d3 = st[7] - st[6], st[8] - st[7], st[9] - st[8]
+                st[1] = max(min(d1, d2), min(max(d1, d2), d3))  # the median
+                for d in (d1, d2, d3):
+                    k += int(math.floor(d / st[1] + 0.5))
+                st[0] = p
+            elif not use_opr:
+                continue
+        else:
             dt = p - st[0]
-            if st[1] <= 0:
-                k = 1
+            ratio = dt / st[1]
+            k = int(math.floor(ratio + 0.5))
+            if abs(ratio - k) > 0.25:
+                # far from a whole number of pitches: a spurious detection (dropped), unless such
+                # steps keep coming (st[5] counts them up, good steps count down): then the
+                # period itself was wrong (it started on a missed or doubled passage)
+                st[5] += 1.0
+                if st[5] < 3:
+                    keep[e] = False
+                    continue
+                st[1], st[5], k = dt, 0.0, 1
             else:
-                ratio = dt / st[1]
-                k = int(math.floor(ratio + 0.5))
-                # far from a whole number of blades: the period itself is wrong (it started on a
-                # missed or doubled passage); three such steps in a row restart it
-                st[5] = st[5] + 1.0 if abs(ratio - k) > 0.25 else 0.0
-                if st[5] >= 3:
-                    st[1], st[5], k = dt, 0.0, 1
+                st[5] = max(0.0, st[5] - 0.5)
             if k == 0:
                 keep[e] = False
                 continue
             if k == 1:
-                if st[1] <= 0:
-                    st[1] = dt
-                else:
-                    st[1] += (dt - st[1]) / blades
-        st[0] = p
+                st[1] += (dt - st[1]) / blades
+            st[0] = p
         if use_opr:
             t_rev = opr_t[e]
             if t_rev != t_rev and st[1] > 0:
                 t_rev = st[1] * blades
             if opr_ref[e] != opr_ref[e] or t_rev != t_rev:
                 continue
-            kk = int(math.floor((p - opr_ref[e]) / t_rev * blades - opr_offset + 0.5))
+            ph = (p - opr_ref[e]) / t_rev * blades - opr_offset
+            kk = int(math.floor(ph + 0.5))
+            if abs(ph - kk) > 0.25:  # between two blade positions: a spurious detection
+                keep[e] = False
+                continue
             r = int(opr_n[e]) - 1 + kk // blades
             b = kk % blades
             if r == st[3] and b == st[2]:
@@ -504,13 +527,9 @@ def number_kernel(pos, opr_ref, opr_t, opr_n, blades, use_opr, opr_offset, st):
             blade[e], rev[e] = b, r
             st[2], st[3] = b, r
         else:
-            if st[4] == 0:
-                st[4] = 1.0
-                st[2], st[3] = 0.0, 0.0
-            else:
-                b = int(st[2]) + k
-                st[3] += b // blades
-                st[2] = b % blades
+            b = int(st[2]) + k if seen >= NUM_WARMUP else k
+            st[3] = (st[3] if seen >= NUM_WARMUP else 0.0) + b // blades
+            st[2] = b % blades
             blade[e], rev[e] = int(st[2]), int(st[3])
     return blade, rev, keep
 
