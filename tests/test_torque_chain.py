@@ -52,7 +52,7 @@ def simulated(tmp_path_factory, bench, name):
 
 MISSED_B = pytest.mark.xfail(strict=True, reason=(
     "target missed on bench B (95 Hz, 1 % damping, start 10 % high): frequency median error "
-    "1.6 % after 0.5 s (1.2 % during the stiffness fall), stiffness 3.2 %, torque 3.1 % (docs/torque.md)"))
+    "1.3 % after 0.5 s (1.1 % during the stiffness fall), stiffness 2.6 %, torque 2.5 % (docs/torque.md)"))
 
 
 @pytest.fixture(scope="module", params=[BENCH_A, BENCH_B], ids=["A", "B"])

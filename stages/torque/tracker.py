@@ -141,9 +141,9 @@ class FrequencyTracker(Stage):
 
     def __init__(self, vibration: str, prefix: str, *, f_min_hz: float, f_max_hz: float,
                  f_init_hz: float, output_rate_hz: float, delta_rel: float = 0.05,
-                 bandwidth_rel: float = 0.05, gain: float = 0.024, search_gain: float = 0.1,
-                 reacquire_gain: float = 0.02, search_when: float = 0.8, step_s: float = 0.005, envelope_s: float = 0.04,
-                 lock_step: float = 0.2, power_share: float = 0.25):
+                 bandwidth_rel: float = 0.05, gain: float = 0.016, search_gain: float = 0.1,
+                 reacquire_gain: float = 0.02, search_when: float = 0.8, step_s: float = 0.005,
+                 envelope_s: float = 0.04, lock_step: float = 0.2, power_share: float = 0.25):
         self.inputs = (vibration,)
         self.outputs = tuple(f"{prefix}/{n}" for n in ("env_low", "env_mid", "env_high", "nu", "lock"))
         self.f_min, self.f_max, self.out_rate = f_min_hz, f_max_hz, output_rate_hz
