@@ -92,6 +92,12 @@ class ClearanceScenario:
         s = cls(**raw)
         if s.kind not in ("bench", "calibration"):
             raise UserError(f"{source}: kind must be 'bench' or 'calibration', got {s.kind!r}")
+        for f in fields(cls):
+            v = getattr(s, f.name)
+            want = {"int": int, "float": (int, float), "bool": bool, "str": str,
+                    "list": list, "dict": dict}[f.type]
+            if isinstance(v, bool) != (f.type == "bool") or not isinstance(v, want):
+                raise UserError(f"{source}: {f.name}: expected {f.type}, got {v!r}")
         if s.blades < 2 or s.rate_hz <= 0 or s.duration_s <= 0 or not 8 <= s.bits <= 24:
             raise UserError(f"{source}: needs blades >= 2, positive rate and duration, 8-24 bits")
         try:
