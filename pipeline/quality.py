@@ -11,7 +11,9 @@ message or chunk boundary falls):
   identical samples at the largest or smallest value the channel has reached (noise makes
   exact repeats at an extreme impossible on an analog input that is not saturated). Integer
   (ADC code) channels: a run of ``clip_run`` samples at a full-scale code (0, 2^k - 1, ±2^(k-1)
-  for k = 8..32) — quantised codes repeat naturally, so only a full-scale code counts.
+  for k = 8..32) that is also the highest (top codes) or lowest (0, -2^(k-1)) code reached —
+  quantised codes repeat naturally, so only full scale at the channel's extreme counts (a dip
+  flat at code 8191 on a 16-bit probe is not clipping).
 
 A checked channel is delivered as floating point: float32 and float64 keep their type, integer
 codes become float64 (exact up to 2^53). See docs/reliability.md for what the chains receive.
@@ -30,9 +32,11 @@ from numba import njit
 from .chunk import index_to_ns
 from .diagnostics import Coalescer
 
-_FULL_SCALE = np.array(sorted({0, *(2 ** k - 1 for k in range(8, 33)),
-                               *(-(2 ** (k - 1)) for k in range(8, 33)),
-                               *(2 ** (k - 1) - 1 for k in range(8, 33))}), dtype=np.float64)
+# full-scale codes of k-bit converters, unsigned and signed: the top ones clip only as the
+# highest code reached, the bottom ones only as the lowest
+_FULL_HIGH = np.array(sorted({*(2 ** k - 1 for k in range(8, 33)), *(2 ** (k - 1) - 1 for k in range(8, 33))}),
+                      dtype=np.float64)
+_FULL_LOW = np.array(sorted({0, *(-(2 ** (k - 1)) for k in range(8, 33))}), dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -47,7 +51,7 @@ NONFINITE, FLAT, CLIPPED = 1, 2, 3
 
 
 @njit(cache=True)
-def quality_kernel(buf, n_held, integer, flat_len, clip_run, final, carry, full_scale, flags):
+def quality_kernel(buf, n_held, integer, flat_len, clip_run, final, carry, full_high, full_low, flags):
     """One pass over ``buf`` (``n_held`` samples held back last time, then new ones).
 
     Sets ``flags`` (NONFINITE for NaN/Inf, which become NaN in ``buf``; FLAT; CLIPPED) and
@@ -83,12 +87,16 @@ def quality_kernel(buf, n_held, integer, flat_len, clip_run, final, carry, full_
         if total >= flat_len:
             mark = FLAT
         elif total >= clip_run:
-            if integer:
-                for f in full_scale:
-                    if v == f:
+            if not integer:
+                if v == carry[2] or v == carry[3]:
+                    mark = CLIPPED
+            else:
+                for f in full_high:
+                    if v == f and v == carry[2]:
                         mark = CLIPPED
-            elif v == carry[2] or v == carry[3]:
-                mark = CLIPPED
+                for f in full_low:
+                    if v == f and v == carry[3]:
+                        mark = CLIPPED
         if mark:
             flags[i:j] = mark
         i = j
@@ -130,7 +138,7 @@ class QualityCheck:
         base = self.held_start
         flags = np.zeros(len(buf), np.int8)
         n = quality_kernel(buf, len(self.held), self.integer, self.flat_len, self.config.clip_run,
-                           final, self.carry, _FULL_SCALE, flags)
+                           final, self.carry, _FULL_HIGH, _FULL_LOW, flags)
         self.held = buf[n:].copy()
         self.held_start = base + n
         out, flags = buf[:n], flags[:n]

@@ -73,6 +73,16 @@ def test_integer_codes_clip_only_at_full_scale(tmp_path):
     assert [(d.kind, d.samples) for d in src.diagnostics] == [("clipped", 10)]
 
 
+def test_a_flat_stretch_at_a_power_of_two_code_below_the_baseline_is_not_clipping(tmp_path):
+    rng = np.random.default_rng(2)
+    code = (30_000 + 3 * rng.standard_normal(20_000)).round().astype(np.int32)
+    code[5000:5004] = 8191  # 2^13 - 1 inside a 16-bit probe's range: a deep dip, not saturation
+    write(tmp_path / "c.mcap", {"/ecs1/code": (RATE, code)}, message_len=1000)
+    src = McapSource(tmp_path / "c.mcap", quality=True)
+    y = np.concatenate([c.samples for c in src])
+    assert not np.isnan(y).any() and src.diagnostics == []
+
+
 def test_without_quality_samples_pass_untouched(tmp_path):
     x, _ = damaged_signal()
     write(tmp_path / "q.mcap", {"/t": (RATE, x)})
