@@ -76,3 +76,29 @@ def test_tracker_finds_a_clean_tone_and_holds_it_through_amplitude_swings():
     assert np.median(np.abs(nu[500:] / 165.0 - 1)) < 0.01
     assert np.all(np.abs(nu[1000:] / 165.0 - 1) < 0.01)
     assert lock[1000:].mean() > 0.9
+
+
+def _noise_driven_line(seed, f0=100.0, zeta=0.01, fs=10_000.0, dur=10.0):
+    """Velocity of a resonance (f0, ζ) driven by white noise whose amplitude swings by 90 % at 0.7 Hz."""
+    from scipy.signal import lfilter
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(dur * fs)) / fs
+    drive = rng.standard_normal(len(t)) * (1 - 0.9 * 0.5 * (1 - np.cos(2 * np.pi * 0.7 * t)))
+    w, r = 2 * np.pi * f0 / fs, np.exp(-zeta * 2 * np.pi * f0 / fs)
+    y = lfilter([1.0, -1.0], [1.0, -2 * r * np.cos(w * np.sqrt(1 - zeta ** 2)), r * r], drive)
+    return (y / y.std()).astype(np.float32)
+
+
+@pytest.mark.parametrize("seed", [20, 23])
+def test_tracker_stays_near_a_noise_driven_line_through_weak_drive(seed):
+    """A 100 Hz, 1 % damped line searched from +10 %: once found, ν never runs far off when the
+    drive is weak (a full-speed re-search ran it 5-18 % away on these seeds)."""
+    u = _noise_driven_line(seed)
+    tr = FrequencyTracker("/v", "/tr", f_min_hz=60.0, f_max_hz=170.0, f_init_hz=110.0,
+                          output_rate_hz=1000.0)
+    out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+    e = np.abs(out["/tr/nu"][1000:] / 100.0 - 1)
+    lock = out["/tr/lock"][1000:] > 0
+    assert np.quantile(e, 0.99) < 0.035
+    assert np.median(e[lock]) < 0.006
+    assert lock.mean() > 0.7
