@@ -25,6 +25,10 @@ from .progress import Progress
 from .proto import BLADE_PASSAGES, SAMPLE_CHUNK
 from .rig import Rig, load_rig, parse_rig
 
+#: processing chunk: larger amortises the per-chunk Python work (100 ms: 73x, 250 ms: 95x real
+#: time on a 20 s torque recording), smaller lowers the latency of live viewing; results are equal
+DEFAULT_CHUNK_MS = 250.0
+
 
 @dataclass
 class ReplayStats:
@@ -66,7 +70,7 @@ class TopicFilter:
 
 def replay(recording: str | Path, *, rig: Rig | str | Path | None = None,
            out: str | Path | None = None, sinks: Iterable[Sink] = (), start_s: float | None = None,
-           end_s: float | None = None, chunk_ms: float | None = 100.0, raw: bool = False,
+           end_s: float | None = None, chunk_ms: float | None = DEFAULT_CHUNK_MS, raw: bool = False,
            topics: Iterable[str] | None = None, command: str | None = None, quiet: bool = True,
            compression: str = "lz4", raw_sinks: Iterable[Sink] = (), realtime: bool = False,
            follow: bool = False, follow_timeout_s: float = 10.0) -> ReplayStats:

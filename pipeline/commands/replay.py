@@ -6,6 +6,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from ..replay import DEFAULT_CHUNK_MS
+
 NAME = "replay"
 GROUP = None
 HELP = "run every chain the rig describes over a recording"
@@ -17,8 +19,8 @@ def add_arguments(p) -> None:
     p.add_argument("--out", type=Path, help="results MCAP (default: RECORDING.results.mcap in the current folder)")
     p.add_argument("--start", type=float, metavar="S", help="start, seconds from the recording's start")
     p.add_argument("--end", type=float, metavar="S", help="end, seconds from the recording's start")
-    p.add_argument("--chunk-ms", type=float, default=100.0, metavar="MS",
-                   help="processing chunk in milliseconds of recording (default 100); results do not depend on it")
+    p.add_argument("--chunk-ms", type=float, default=DEFAULT_CHUNK_MS, metavar="MS",
+                   help=f"processing chunk in milliseconds of recording (default {DEFAULT_CHUNK_MS:g}); results do not depend on it")
     p.add_argument("--topics", nargs="+", metavar="GLOB", help="write only the result topics that match")
     p.add_argument("--raw", action="store_true", help="also write the raw input signals")
     p.add_argument("--compression", choices=["none", "lz4", "zstd"], default="lz4")
