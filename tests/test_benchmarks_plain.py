@@ -1,0 +1,133 @@
+"""The benchmark's plain numpy/scipy references compute what their stages compute.
+
+Each reference is run on the inputs its stage sees in a replay of the demo recording and its
+result compared with the stage's output from the same replay.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from benchmarks import plain as P
+from benchmarks.chain_stages import stage_inputs
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _demo(name):
+    rec = ROOT / "recordings" / name
+    if not rec.exists():
+        pytest.skip(f"{rec} missing")
+    stages, seen = stage_inputs(rec)
+    return {type(s).__name__ + (f":{s.inputs[0]}" if type(s).__name__ == "FrequencyTracker" else ""): s
+            for s in stages}, seen
+
+
+@pytest.fixture(scope="module")
+def torque():
+    return _demo("torque_demo.mcap")
+
+
+@pytest.fixture(scope="module")
+def clearance():
+    return _demo("clearance_demo.mcap")
+
+
+def _cat(seen, signal):
+    return np.concatenate([c.samples for c in seen[signal]])
+
+
+def _events(seen, signal):
+    evs = seen[signal]
+    return {k: np.concatenate([e.fields[k] for e in evs]) for k in evs[0].fields}
+
+
+def test_phase_difference_twist_and_speed(torque):
+    stages, seen = torque
+    x1, x2, start, kw = P._phase_args(stages["PhaseDifference"], seen)
+    psi, speed, twist = P.phase_difference(x1, x2, start, **kw)
+    ref_twist, ref_speed = _cat(seen, "/torque/twist"), _cat(seen, "/torque/speed")
+    assert len(twist) == len(ref_twist)
+    both = np.isfinite(twist) & np.isfinite(ref_twist)
+    assert both.sum() > 0.95 * np.isfinite(ref_twist).sum() > 0.9 * len(ref_twist)
+    rel = np.abs(twist[both] / ref_twist[both] - 1)
+    assert np.median(rel) < 0.01 and np.percentile(rel, 99) < 0.03
+    assert np.nanmax(np.abs(speed / ref_speed - 1)) < 0.01
+    assert np.nanmax(np.abs(psi - _cat(seen, "/torque/phase"))) < 0.05
+
+
+@pytest.mark.parametrize("sensor", ["gearbox", "turbine"])
+def test_frequency_tracker_follows_the_same_line(torque, sensor):
+    stages, seen = torque
+    env, nu, lock = P.frequency_tracker(*P._tracker_args(stages[f"FrequencyTracker:/torque/{sensor}/vibration"], seen))
+    pre = f"/torque/tracker/{sensor}"
+    ref_nu, ref_lock = _cat(seen, f"{pre}/nu"), _cat(seen, f"{pre}/lock")
+    assert len(nu) == len(ref_nu)
+    assert np.max(np.abs(nu / ref_nu - 1)) < 0.002
+    assert np.mean(lock == ref_lock) > 0.99 and ref_lock.mean() > 0.5
+    assert np.allclose(env[1], _cat(seen, f"{pre}/env_mid"), rtol=0.01, atol=1e-6)
+
+
+def test_passage_detector_finds_the_same_passages(clearance):
+    stages, seen = clearance
+    x, opr, kw = P._detector_args(stages["PassageDetector"], seen)
+    pos, code, gap_before, _, opr_ref, _, opr_count, baseline, _ = P.passage_detector(x, opr, **kw)
+    ref = _events(seen, "/clearance/ecs1/blade_extremes")
+    ref_pos = ref["index"] + ref["frac"]
+    assert abs(len(pos) - len(ref_pos)) <= 0.01 * len(ref_pos)
+    j = np.clip(np.searchsorted(pos, ref_pos), 1, len(pos) - 1)
+    near = np.where(np.abs(pos[j] - ref_pos) < np.abs(pos[j - 1] - ref_pos), j, j - 1)
+    assert np.percentile(np.abs(pos[near] - ref_pos), 99) < 0.1  # samples
+    depth = np.median(ref["gap_mean"] - ref["code_blade"])
+    assert np.percentile(np.abs(code[near] - ref["code_blade"]), 99) < 0.002 * depth
+    assert np.nanpercentile(np.abs(gap_before[near] - ref["gap_before"]), 99) < 0.002 * depth
+    both = np.isfinite(opr_ref[near]) & np.isfinite(ref["opr_ref"])
+    assert both.mean() > 0.99
+    assert np.allclose(opr_ref[near][both], ref["opr_ref"][both], atol=0.01)
+    assert np.array_equal(opr_count[near][both], ref["opr_count"][both])
+    ref_base = _cat(seen, "/clearance/ecs1/baseline")
+    assert np.nanmedian(np.abs(baseline[:len(ref_base)] - ref_base)) < 0.02 * depth
+
+
+@pytest.mark.parametrize("use_opr", [True, False])
+def test_blade_numbering_gives_the_same_numbers(clearance, use_opr):
+    stages, seen = clearance
+    stage = copy.deepcopy(stages["BladeNumbering"])
+    stage.use_opr = use_opr
+    ev = seen[stage.inputs[0]]
+    ref = [o for e in ev for o in stage.process(e)]
+    ref_blade = np.concatenate([r.fields["blade"] for r in ref])
+    ref_index = np.concatenate([r.fields["index"] for r in ref])
+    f = _events(seen, stage.inputs[0])
+    blade, rev, dc, keep = P.blade_numbering(f, stage.blades, stage.use_opr, stage.offset)
+    assert np.array_equal(f["index"][keep], ref_index)
+    numbered = ref_blade >= 0
+    assert numbered.mean() > 0.99
+    # without the pulse the count starts at another blade: the same numbers up to a rotation
+    shift = (blade[numbered] - ref_blade[numbered]) % stage.blades
+    assert np.all(shift == (0 if use_opr else shift[0]))
+    assert np.allclose(dc, np.concatenate([r.fields["delta_code"] for r in ref]))
+
+
+def test_clearance_estimator_gives_the_same_clearance(clearance):
+    stages, seen = clearance
+    f, args = P._estimator_args(stages["ClearanceEstimator"], seen)
+    y, temperature, _, _ = P.clearance_estimator(f, *args)
+    ref_y = _events(seen, "/clearance/ecs1/passages")["clearance_mm"]
+    assert np.array_equal(np.isnan(y), np.isnan(ref_y)) and np.isfinite(ref_y).mean() > 0.99
+    assert np.nanmax(np.abs(y - ref_y)) < 1e-6
+    ref_t = _cat(seen, "/clearance/ecs1/temperature")
+    assert np.allclose(temperature[:len(ref_t)], ref_t, equal_nan=True, rtol=1e-6, atol=1e-9)
+
+
+def test_every_reference_times_its_stage(torque, clearance):
+    for stages, seen in (torque, clearance):
+        for st in stages.values():
+            ref = P.REFERENCES.get(type(st).__name__)
+            if ref is not None:
+                n, t = ref(st, seen)
+                assert n > 0 and 0 < t < 5
