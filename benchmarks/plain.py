@@ -111,7 +111,7 @@ def phase_difference(x1, x2, start, *, teeth, psi0, period, fs, amp_window, amp_
     t1, j, b = t1[inside], np.flatnonzero(inside), b[inside]
     frac = (t1 - t2[b - 1]) / (t2[b] - t2[b - 1])
     psi = 2.0 * math.pi * (b + frac - j)
-    done = np.floor(t2[b]).astype(np.int64) + 2
+    done = start + np.floor(t2[b]).astype(np.int64) + 2  # the global sample the tooth is known at
     # a new acquisition after a slip (the slipped tooth itself is dropped) or untrusted samples
     bad = np.cumsum(~(np.isfinite(x1) & np.isfinite(x2)))
     slip = np.concatenate(([False], np.abs(np.diff(psi)) > math.pi))
@@ -323,9 +323,10 @@ def _opr_edges(o, hi, lo):
     return e, np.cumsum(steps)
 
 
-def passage_detector(x, opr, *, enter, leave, fit_blade, fit_gap, opr_hi, opr_lo, shape_p, decim):
-    """Blade passages of a code stream: positions, fitted C_I, gap codes on both sides, the last
-    once-per-revolution edge before each, and the baseline/threshold at ``decim``.
+def passage_detector(x, opr, start, *, enter, leave, fit_blade, fit_gap, opr_hi, opr_lo, shape_p, decim):
+    """Blade passages of a code stream from sample ``start``: positions, fitted C_I, gap codes on
+    both sides, the last once-per-revolution edge before each, and the baseline/threshold on the
+    global grid of ``decim``.
 
     The blade period comes from the spectrum's strongest line; the gap maximum (baseline) and
     the dip depth from moving maximum/minimum filters over three periods; passages are the
@@ -372,8 +373,9 @@ def passage_detector(x, opr, *, enter, leave, fit_blade, fit_gap, opr_hi, opr_lo
         rev_n = np.where(have, count[np.maximum(m, 0)], np.nan)
     else:
         ref = t_rev = rev_n = np.full(len(pos), np.nan)
-    return (pos, code, gap_before, gap_after, ref, t_rev, rev_n,
-            top[::decim].astype(np.float32), threshold[::decim].astype(np.float32))
+    on_grid = slice((-start) % decim, None, decim)
+    return (start + pos, code, gap_before, gap_after, start + ref, t_rev, rev_n,
+            top[on_grid].astype(np.float32), threshold[on_grid].astype(np.float32))
 
 
 def _detector_args(stage, seen):
@@ -383,13 +385,13 @@ def _detector_args(stage, seen):
     p = st.prm
     kw = dict(enter=p[0], leave=p[1], fit_blade=p[3], fit_gap=p[4], opr_hi=p[5], opr_lo=p[6],
               shape_p=p[7], decim=st.decim)
-    return x, opr, kw
+    return x, opr, batches(stage, seen)[0][0].start, kw
 
 
 def detector(stage, seen):
-    x, opr, kw = _detector_args(stage, seen)
+    x, opr, start, kw = _detector_args(stage, seen)
     n = len(x) * len(stage.inputs)
-    return n, best_time(lambda: passage_detector(x, opr, **kw), repeat=3, min_time=0.0)
+    return n, best_time(lambda: passage_detector(x, opr, start, **kw), repeat=3, min_time=0.0)
 
 
 # --- BladeNumbering ---------------------------------------------------------------------------

@@ -58,12 +58,17 @@ def test_phase_difference_twist_and_speed(torque):
     assert np.median(rel) < 0.01 and np.percentile(rel, 99) < 0.03
     assert np.nanmax(np.abs(speed / ref_speed - 1)) < 0.01
     assert np.nanmax(np.abs(psi - _cat(seen, "/torque/phase"))) < 0.05
+    # the same from a later start on the global grid (after a revolution to acquire)
+    cut = 50 * kw["period"]
+    _, _, later = P.phase_difference(x1[cut:], x2[cut:], start + cut, **kw)
+    assert np.allclose(later[10:], twist[60:], rtol=1e-9, atol=0) and np.isfinite(later[10:]).all()
 
 
 @pytest.mark.parametrize("sensor", ["gearbox", "turbine"])
 def test_frequency_tracker_follows_the_same_line(torque, sensor):
     stages, seen = torque
-    env, nu, lock = P.frequency_tracker(*P._tracker_args(stages[f"FrequencyTracker:/torque/{sensor}/vibration"], seen))
+    stage = stages[f"FrequencyTracker:/torque/{sensor}/vibration"]
+    env, nu, lock = P.frequency_tracker(*P._tracker_args(stage, seen))
     pre = f"/torque/tracker/{sensor}"
     ref_nu, ref_lock = _cat(seen, f"{pre}/nu"), _cat(seen, f"{pre}/lock")
     assert len(nu) == len(ref_nu)
@@ -74,8 +79,8 @@ def test_frequency_tracker_follows_the_same_line(torque, sensor):
 
 def test_passage_detector_finds_the_same_passages(clearance):
     stages, seen = clearance
-    x, opr, kw = P._detector_args(stages["PassageDetector"], seen)
-    pos, code, gap_before, _, opr_ref, _, opr_count, baseline, _ = P.passage_detector(x, opr, **kw)
+    x, opr, start, kw = P._detector_args(stages["PassageDetector"], seen)
+    pos, code, gap_before, _, opr_ref, _, opr_count, baseline, _ = P.passage_detector(x, opr, start, **kw)
     ref = _events(seen, "/clearance/ecs1/blade_extremes")
     ref_pos = ref["index"] + ref["frac"]
     assert abs(len(pos) - len(ref_pos)) <= 0.01 * len(ref_pos)
@@ -91,6 +96,12 @@ def test_passage_detector_finds_the_same_passages(clearance):
     assert np.array_equal(opr_count[near][both], ref["opr_count"][both])
     ref_base = _cat(seen, "/clearance/ecs1/baseline")
     assert np.nanmedian(np.abs(baseline[:len(ref_base)] - ref_base)) < 0.02 * depth
+    # the same passages from a later start (global sample indices)
+    cut = 100_000
+    later = P.passage_detector(x[cut:], opr[cut:], start + cut, **kw)
+    assert np.allclose(later[0][later[0] > cut + 1000], pos[pos > cut + 1000], rtol=0, atol=1e-6)
+    on_grid = baseline[cut // kw["decim"]:]  # the window (from the period) may differ by a sample
+    assert len(later[7]) == len(on_grid) and np.median(np.abs(later[7] - on_grid)) < 0.002 * depth
 
 
 @pytest.mark.parametrize("use_opr", [True, False])
