@@ -13,11 +13,12 @@ from pathlib import Path
 from .timing import Row
 
 ROOT = Path(__file__).resolve().parents[1]
+# VmHWM, not getrusage's ru_maxrss: Linux carries ru_maxrss over from the forking parent
 RSS_SCRIPT = """
-import resource, sys
+import sys
 from pipeline.replay import replay
 replay(sys.argv[1], out=sys.argv[2])
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+print(next(l.split()[1] for l in open("/proc/self/status") if l.startswith("VmHWM")))
 """
 
 
