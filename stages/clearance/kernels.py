@@ -607,20 +607,18 @@ def window_mean_kernel(index, value, decim, watermark, st):
         i = index[e]
         if st[0] < 0:
             st[0] = (i // decim + 1) * decim
-        while st[0] <= i:
-            if m >= len(gs):
-                gs = np.concatenate((gs, np.empty(len(gs), dtype=np.int64)))
-                vals = np.concatenate((vals, np.empty(len(vals))))
-            gs[m] = int(st[0])
-            vals[m] = st[1] / st[2] if st[2] > 0 else np.nan
-            st[1] = 0.0
-            st[2] = 0.0
-            st[0] += decim
-            m += 1
+        gs, vals, m = _close_windows(i, decim, st, gs, vals, m)
         if value[e] == value[e]:
             st[1] += value[e]
             st[2] += 1.0
-    while st[0] >= 0 and st[0] <= watermark:
+    gs, vals, m = _close_windows(watermark, decim, st, gs, vals, m)
+    return gs[:m], vals[:m]
+
+
+@njit(cache=True)
+def _close_windows(until, decim, st, gs, vals, m):
+    """Emit the mean of every open window whose end g <= ``until`` (growing the outputs)."""
+    while st[0] >= 0 and st[0] <= until:
         if m >= len(gs):
             gs = np.concatenate((gs, np.empty(len(gs), dtype=np.int64)))
             vals = np.concatenate((vals, np.empty(len(vals))))
@@ -630,7 +628,7 @@ def window_mean_kernel(index, value, decim, watermark, st):
         st[2] = 0.0
         st[0] += decim
         m += 1
-    return gs[:m], vals[:m]
+    return gs, vals, m
 
 
 @njit(cache=True)
