@@ -11,7 +11,8 @@ from pipeline import Chunk, EventChunk, Pipeline
 from pipeline.cli import main
 from pipeline.results import load
 from pipeline.rig import parse_rig
-from pipeline.sim.clearance import ClearanceScenario, calibration_curves, score_passages, simulate, write
+from pipeline.sim.clearance import (ClearanceScenario, calibration_curves, score_passages, simulate,
+                                    held_out_rotors, write)
 from pipeline.sim.eddy_sensor import invert_code
 from pipeline.testing import assert_chunk_invariant
 from stages.clearance import kernels as K
@@ -21,19 +22,7 @@ from stages.clearance.estimate import ClearanceEstimator
 from stages.clearance.numbering import BladeNumbering
 from stages.clearance.plain import plain_clearance
 
-ROTORS = {  # seed: scenario keys; blade passing 3.6-20 kHz, 0.5-2 MHz, clearance 0.4-2.9 mm
-    301: dict(blades=52, pitch_mm=20.0, rpm_start=13000, rpm_end=14000, clearance_start_mm=1.4,
-              clearance_end_mm=0.7, rate_hz=1e6),
-    302: dict(blades=36, pitch_mm=28.0, rpm_start=6000, rpm_end=6500, clearance_start_mm=2.9,
-              clearance_end_mm=2.2, rate_hz=5e5, opr=False),
-    303: dict(blades=72, pitch_mm=18.0, rpm_start=7000, rpm_end=7000, clearance_start_mm=0.9,
-              clearance_end_mm=0.4, closing_tau_s=0.08, rate_hz=2e6, noise_codes=5.0),
-    # dips a few samples wide: 20 kHz at 1 MHz, and 10 kHz at 0.5 MHz (0.36-0.48 mm per sample)
-    304: dict(blades=60, pitch_mm=18.0, rpm_start=19500, rpm_end=20000, clearance_start_mm=0.8,
-              clearance_end_mm=0.45, closing_tau_s=0.1, rate_hz=1e6),
-    305: dict(blades=40, pitch_mm=24.0, rpm_start=15000, rpm_end=15000, clearance_start_mm=1.8,
-              clearance_end_mm=0.5, closing_tau_s=0.1, rate_hz=5e5, opr=False),
-}
+ROTORS = {seed: kw for seed, kw in held_out_rotors().items() if seed <= 305}  # blade passing 3.6-20 kHz, 0.5-2 MHz
 
 
 def run_chain(sim, chunk=65536):

@@ -38,6 +38,7 @@ from .eddy_sensor import EddySensor, rotor_inductance
 CAL_GRID_MM = np.round(np.arange(0.3, 3.0001, 0.05), 4)
 TRUTH_TEMP_RATE_HZ = 1000.0
 SETPOINT_RATE_HZ = 1000.0
+TEST_ROTORS = Path(__file__).resolve().parents[2] / "recordings" / "scenarios" / "clearance_test_rotors.toml"
 BROKEN_MM = 50.0   # a blade without its tip: out of the sensor's reach
 
 
@@ -345,3 +346,9 @@ def score_passages(result: dict[str, np.ndarray], truth: dict[str, np.ndarray], 
                         float(np.sqrt(np.mean(e ** 2))) if len(e) else np.nan,
                         float(np.mean(e)) if len(e) else np.nan, float(np.max(np.abs(e))) if len(e) else np.nan,
                         int(fin.sum()), mode, slips, int((~numbered).sum()), err, j)
+
+
+def held_out_rotors() -> dict[int, dict]:
+    """The held-out test rotors (seed -> scenario keys) of ``recordings/scenarios``."""
+    with open(TEST_ROTORS, "rb") as f:
+        return {int(seed): kw for seed, kw in tomllib.load(f).items()}

@@ -17,27 +17,12 @@ import numpy as np
 from pipeline import Chunk, EventChunk, Pipeline
 from pipeline.mcap_sink import McapSink
 from pipeline.rig import parse_rig
-from pipeline.sim.clearance import ClearanceScenario, score_passages, simulate
+from pipeline.sim.clearance import ClearanceScenario, score_passages, simulate, held_out_rotors
 
 from .chain import build
 from .plain import plain_clearance
 
-ROTORS = {  # the rotors of tests/test_clearance.py (never used in tuning), plus two more
-    301: dict(blades=52, pitch_mm=20.0, rpm_start=13000, rpm_end=14000, clearance_start_mm=1.4,
-              clearance_end_mm=0.7, rate_hz=1e6),
-    302: dict(blades=36, pitch_mm=28.0, rpm_start=6000, rpm_end=6500, clearance_start_mm=2.9,
-              clearance_end_mm=2.2, rate_hz=5e5, opr=False),
-    303: dict(blades=72, pitch_mm=18.0, rpm_start=7000, rpm_end=7000, clearance_start_mm=0.9,
-              clearance_end_mm=0.4, closing_tau_s=0.08, rate_hz=2e6, noise_codes=5.0),
-    304: dict(blades=60, pitch_mm=18.0, rpm_start=19500, rpm_end=20000, clearance_start_mm=0.8,
-              clearance_end_mm=0.45, closing_tau_s=0.1, rate_hz=1e6),
-    305: dict(blades=40, pitch_mm=24.0, rpm_start=15000, rpm_end=15000, clearance_start_mm=1.8,
-              clearance_end_mm=0.5, closing_tau_s=0.1, rate_hz=5e5, opr=False),
-    306: dict(blades=24, pitch_mm=30.0, rpm_start=19000, rpm_end=20000, clearance_start_mm=2.0,
-              clearance_end_mm=1.0, rate_hz=1e6),
-    307: dict(blades=64, pitch_mm=18.0, rpm_start=15000, rpm_end=15000, clearance_start_mm=2.8,
-              clearance_end_mm=0.5, closing_tau_s=0.1, rate_hz=2e6, opr=False),
-}
+ROTORS = held_out_rotors()  # the rotors of tests/test_clearance.py (never used in tuning), plus two more
 
 
 def run(sim, sinks=(), chunk_s: float = 0.1):
