@@ -21,7 +21,7 @@ from pipeline import Chunk, Stage
 from pipeline.errors import UserError
 
 from . import flags as F
-from .grid import grid_range
+from .grid import float_samples, grid_range
 
 # scalar state layout (float64 array)
 PREV, ARMED, AMP, LAST_T, HAVE, PREV2, PREV3 = range(7)  # per sensor, at offset STRIDE·s
@@ -337,7 +337,7 @@ class PhaseDifference(Stage):
         if len(c1):
             self.next_start = c1.stop
         psi, speed, twist, tooth, fl = phase_kernel(
-            c1.samples.astype(np.float64), c2.samples.astype(np.float64), c1.start, self.period,
+            float_samples(c1.samples), float_samples(c2.samples), c1.start, self.period,
             self.st, self.pend_t, self.pend_j, self.psi_ring, self.t_ring, self.teeth, self.rate,
             self.psi0, self.amp_min, HYSTERESIS, self.decay, self.max_gap, self.speed_min,
             self.t2_ring, *self.tables)

@@ -15,7 +15,7 @@ from scipy import signal
 
 from pipeline import Chunk, Stage
 
-from .grid import grid_range
+from .grid import float_samples, grid_range
 from .phase import output_period
 
 
@@ -106,7 +106,7 @@ class Separate(Stage):
             self._reset()  # a gap: the filter states belong to the past
         if len(chunk):
             self.next_start = chunk.stop
-        car, vib = separate_kernel(chunk.samples.astype(np.float64), chunk.start, self.decim,
+        car, vib = separate_kernel(float_samples(chunk.samples), chunk.start, self.decim,
                                    self.hp, self.lp, self.vhp, self.zhp, self.zlp, self.zvhp,
                                    self.settle, self.settle_c, self.settle_v)
         first, _ = grid_range(chunk.start, chunk.stop, self.decim)
