@@ -423,14 +423,13 @@ class McapSource:
         cut = end if (n == 0 or final) else (end // n) * n
         if cut <= st.pending_start:
             return
-        buf = st.pending[0] if len(st.pending) == 1 else np.concatenate(st.pending)
+        edges = np.cumsum([st.pending_start] + [len(a) for a in st.pending])
         k = st.pending_start
         while k < cut:
             nxt = cut if n == 0 else min(cut, (k // n + 1) * n)
-            yield self._chunk(st, k, buf[k - st.pending_start: nxt - st.pending_start])
+            yield self._chunk(st, k, _take(st.pending, edges, k, nxt))
             k = nxt
-        rest = buf[cut - st.pending_start:]
-        st.pending = [rest] if len(rest) else []
+        st.pending = _views(st.pending, edges, cut, end)
         st.pending_start = cut
 
     def _flush(self, st: ChannelState) -> Iterator[Chunk]:
@@ -501,3 +500,19 @@ def describe(path: str | Path) -> dict:
 
 
 __all__ = ["McapSource", "RecordingError", "describe", "RIG_ATTACHMENT"]
+
+
+def _views(parts: list[np.ndarray], edges: np.ndarray, lo: int, hi: int) -> list[np.ndarray]:
+    """The pieces of ``parts`` (part j covering ``edges[j]..edges[j+1]``) between ``lo`` and ``hi``."""
+    out = []
+    for j, a in enumerate(parts):
+        a0, a1 = int(edges[j]), int(edges[j + 1])
+        if a1 > lo and a0 < hi:
+            out.append(a[max(lo, a0) - a0: min(hi, a1) - a0])
+    return out
+
+
+def _take(parts: list[np.ndarray], edges: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """Samples ``lo..hi`` of ``parts`` as one array: a view when they lie in one part."""
+    pieces = _views(parts, edges, lo, hi)
+    return pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
