@@ -57,9 +57,9 @@ def run() -> tuple[list[Row], list[str]]:
             "+ MCAP + rerun": lambda: [McapSink(tmp / "b.mcap", rig_text=rig.text), _rerun_sink(tmp / "b.rrd", rig)],
         }
         for impl, make in cases.items():
-            rows.append(Row("chain", name, impl, n_in, best_time(lambda: run_with(make), repeat=3, min_time=0.0), rate))
+            rows.append(Row("chain", name, impl, n_in, best_time(lambda: run_with(make), repeat=5, min_time=0.0), rate))
         rows.append(Row("chain", name, "replay CLI path", n_in,
-                        best_time(lambda: replay(path, out=tmp / "r.mcap"), repeat=3, min_time=0.0), rate))
+                        best_time(lambda: replay(path, out=tmp / "r.mcap"), repeat=5, min_time=0.0), rate))
     return rows, notes
 
 
