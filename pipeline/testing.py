@@ -17,6 +17,17 @@ from .graph import Pipeline
 from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK, BladePassagesMsg, SampleChunkMsg
 from .stage import Item, Stage
 
+#: DESIGN.md's example ``[torque]`` table, for tests that need a rig
+TORQUE_RIG = """[torque]
+tach_gearbox = "/tach1/raw"
+tach_turbine = "/tach2/raw"
+teeth = 40
+phase_offset_rad = 0.5
+inertia_turbine = 1.8
+inertia_propellers = [150.0, 140.0]
+gear_ratios = [5.5, 5.5]
+"""
+
 
 def cut(chunk: Chunk, bounds: Sequence[int]) -> list[Chunk]:
     """Cut a chunk at the given offsets (relative, sorted, duplicates give empty chunks)."""

@@ -10,16 +10,9 @@ from scipy.signal import butter
 
 from pipeline import Chunk, EventChunk, Stage
 from stages.iir import SosFilter
+from pipeline.testing import TORQUE_RIG
 
-RIG = """[torque]
-tach_gearbox = "/tach1/raw"
-tach_turbine = "/tach2/raw"
-teeth = 40
-phase_offset_rad = 0.5
-inertia_turbine = 1.8
-inertia_propellers = [150.0, 140.0]
-gear_ratios = [5.5, 5.5]
-[torque.tracker]
+RIG = TORQUE_RIG + """[torque.tracker]
 f_min_hz = 60.0
 f_max_hz = 200.0
 

@@ -11,17 +11,9 @@ from pipeline import Chunk, EventChunk
 from pipeline.codec import decode_samples
 from pipeline.mcap_sink import McapSink
 from pipeline.mcap_source import McapSource, RecordingError, describe
-from pipeline.testing import write_recording
+from pipeline.testing import TORQUE_RIG, write_recording
 
-RIG = """[torque]
-tach_gearbox = "/tach1/raw"
-tach_turbine = "/tach2/raw"
-teeth = 40
-phase_offset_rad = 0.5
-inertia_turbine = 1.8
-inertia_propellers = [150.0, 140.0]
-gear_ratios = [5.5, 5.5]
-"""
+RIG = TORQUE_RIG
 
 
 @pytest.fixture

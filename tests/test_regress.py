@@ -18,18 +18,10 @@ from pipeline.cli import main
 from pipeline.mcap_sink import McapSink
 from pipeline.regress import expected_path, find_recordings, summarize_all, summarize_results
 from pipeline.regress_expect import compare, load_expectation, to_expectation
-from pipeline.testing import write_recording
+from pipeline.testing import TORQUE_RIG, write_recording
 from stages.iir import SosFilter
 
-RIG = """[torque]
-tach_gearbox = "/tach1/raw"
-tach_turbine = "/tach2/raw"
-teeth = 40
-phase_offset_rad = 0.5
-inertia_turbine = 1.8
-inertia_propellers = [150.0, 140.0]
-gear_ratios = [5.5, 5.5]
-
+RIG = TORQUE_RIG + """
 [[clearance.probe]]
 name = "ecs1"
 topic = "/ecs1/code"

@@ -15,17 +15,10 @@ from scipy.signal import butter, sosfilt
 
 from _damage import write
 from pipeline.mcap_source import McapSource
+from pipeline.testing import TORQUE_RIG
 
 ROOT = Path(__file__).resolve().parents[1]
-RIG = """[torque]
-tach_gearbox = "/tach1/raw"
-tach_turbine = "/tach2/raw"
-teeth = 40
-phase_offset_rad = 0.5
-inertia_turbine = 1.8
-inertia_propellers = [150.0, 140.0]
-gear_ratios = [5.5, 5.5]
-"""
+RIG = TORQUE_RIG
 PROBE = """[[clearance.probe]]
 name = "ecs1"
 topic = "/tach1/raw"
