@@ -60,6 +60,17 @@ def _centre_step(p1, p2, p3):
 
 
 @njit(cache=True, error_model="numpy")
+def _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g):
+    """The three filters' poles r·e^{iΩT} (real, imaginary) and input gains 1 − r around ``nu``."""
+    r = math.exp(-math.pi * bw_rel * nu * dt)
+    for q in range(3):
+        om = nu * (1.0 + (q - 1) * delta_rel)
+        pr[q] = r * math.cos(2.0 * math.pi * om * dt)
+        pi_[q] = r * math.sin(2.0 * math.pi * om * dt)
+        g[q] = 1.0 - r
+
+
+@njit(cache=True, error_model="numpy")
 def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_rel, bw_rel, gain,
                    search_gain, search_when, r_lock, power_share, ema_step, ema_power, ema_env,
                    settle_n, reacquire_gain):
@@ -78,12 +89,7 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
     g = np.empty(3)
     e = np.empty(3)
     nu = st[NU]
-    for q in range(3):
-        om = nu * (1.0 + (q - 1) * delta_rel)
-        r = math.exp(-math.pi * bw_rel * nu * dt)
-        pr[q] = r * math.cos(2.0 * math.pi * om * dt)
-        pi_[q] = r * math.sin(2.0 * math.pi * om * dt)
-        g[q] = 1.0 - r
+    _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g)
     for k in range(len(u)):
         i = start + k
         x = u[k]
@@ -116,12 +122,7 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
                 a = gain
             nu = min(max(nu + a * delta_rel * nu * move, f_min), f_max)  # eq. 20 and the clamp
             st[NU] = nu
-            for q in range(3):
-                om = nu * (1.0 + (q - 1) * delta_rel)
-                r = math.exp(-math.pi * bw_rel * nu * dt)
-                pr[q] = r * math.cos(2.0 * math.pi * om * dt)
-                pi_[q] = r * math.sin(2.0 * math.pi * om * dt)
-                g[q] = 1.0 - r
+            _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g)
         if i % out_period == 0:
             m = i // out_period - first
             for q in range(3):
