@@ -113,11 +113,28 @@ class McapSource:
                     self.available[ch.topic] = schema.name if schema else ""
                 self.origin_ns = min(c.message_start_time for c in s.chunk_indexes)
                 self.end_ns = max(c.message_end_time for c in s.chunk_indexes)
+                self.end_ns = max(self.end_ns, self._data_end_ns(f))
                 self.attachments = self._read_attachments(f)
                 self.metadata = self._read_metadata(f)
             else:
                 self.summary = None
                 self._scan_channels(f)
+
+    def _data_end_ns(self, f, last_messages: int = 64) -> int:
+        """End of the samples of the last messages (the summary knows only when they start)."""
+        end = 0
+        f.seek(0)
+        try:
+            for n, (schema, _, m) in enumerate(make_reader(f).iter_messages(reverse=True)):
+                if n >= last_messages:
+                    break
+                if schema is not None and schema.name == SAMPLE_CHUNK:
+                    t0, rate, _, x = decode_samples(m.data)
+                    if rate > 0 and math.isfinite(rate):
+                        end = max(end, t0 + round(len(x) * NS_PER_S / rate))
+        except Exception:  # a damaged tail: the messages' start times will do
+            pass
+        return end
 
     def _scan_channels(self, f) -> None:
         """No usable summary (a logger that died): channels and time span by a linear scan."""
