@@ -141,19 +141,5 @@ def concat(chunks: list[Chunk]) -> Chunk:
     return first.derive(np.concatenate([c.samples for c in chunks]))
 
 
-def concat_events(chunks: list[EventChunk]) -> EventChunk:
-    """Join event chunks of one signal in order."""
-    if not chunks:
-        raise ValueError("nothing to concatenate")
-    first = chunks[0]
-    names = first.fields.keys()
-    return EventChunk(
-        signal=first.signal,
-        fields={k: np.concatenate([c.fields[k] for c in chunks]) for k in names},
-        rate_hz=first.rate_hz, stop=chunks[-1].stop, kind=first.kind,
-        origin_ns=first.origin_ns, unit=first.unit,
-    )
-
-
-__all__ = ["Chunk", "EventChunk", "NS_PER_S", "concat", "concat_events", "index_to_ns",
+__all__ = ["Chunk", "EventChunk", "NS_PER_S", "concat", "index_to_ns",
            "indices_to_ns", "ns_to_index"]

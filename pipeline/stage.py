@@ -13,7 +13,7 @@ never on chunk boundaries.
 
 from __future__ import annotations
 
-from typing import Iterable, Sequence
+from typing import Sequence
 
 from .chunk import Chunk, EventChunk
 
@@ -45,11 +45,3 @@ def run_stage(stage: Stage, *streams: Sequence[Item]) -> list[Item]:
         out.extend(stage.process(*chunks))
     out.extend(stage.finish())
     return out
-
-
-def by_signal(items: Iterable[Item]) -> dict[str, list[Item]]:
-    """Group chunks by signal name, keeping their order."""
-    groups: dict[str, list[Item]] = {}
-    for item in items:
-        groups.setdefault(item.signal, []).append(item)
-    return groups
