@@ -162,7 +162,7 @@ def phase(stage, seen):
 
 def _ema(x, a, y0=0.0, axis=-1):
     """Exponential smoothing y ← y + a·(x − y) along ``axis``, starting from y0."""
-    zi = np.expand_dims(np.asarray((1.0 - a) * y0, dtype=np.float64), axis)
+    zi = np.expand_dims(np.asarray((1.0 - a) * y0, dtype=np.result_type(x, np.float64)), axis)
     y, _ = signal.lfilter([a], [1.0, a - 1.0], x, axis=axis, zi=zi)
     return y
 
@@ -184,14 +184,15 @@ def _centre_step(p1, p2, p3):
 
 
 def frequency_tracker(u, start, st, nu):
-    """Envelopes, ν and lock on the output grid from ν = ``nu``; ``st`` a FrequencyTracker set
-    up for u's rate (its parameters only).
+    """Envelopes, ν, the line's frequency and lock on the output grid from ν = ``nu``; ``st`` a
+    FrequencyTracker set up for u's rate (its parameters only).
 
-    The three resonant filters (eq. 18, complex one-pole form) and the envelope smoothing run
-    with ``lfilter`` over each block of ``step`` samples; between blocks ν moves by eq. 19-20
-    (the Newton step on 1/x̄² of the stage, search and re-search gains, clamp). The update is
-    sequential, so the blocks are a Python loop. The input power's smoothing does not depend
-    on ν and is one ``lfilter`` per run of trusted samples.
+    The three resonant filters (eq. 18, complex one-pole form), the envelope smoothing and the
+    lag product of the filters' sum run with ``lfilter`` over each block of ``step`` samples;
+    between blocks ν moves by eq. 19-20 (the Newton step on 1/x̄² of the stage, search and
+    re-search gains, clamp). The update is sequential, so the blocks are a Python loop. The
+    input power's smoothing does not depend on ν and is one ``lfilter`` per run of trusted
+    samples.
     """
     dt, n = 1.0 / st.rate, len(u)
     ok = np.isfinite(u)
@@ -206,9 +207,10 @@ def frequency_tracker(u, start, st, nu):
     out_i = np.arange(-(-start // st.out_period), -(-(start + n) // st.out_period)) * st.out_period - start
     env = np.zeros((3, len(out_i)))
     nu_out = np.empty(len(out_i))
+    f_out = np.full(len(out_i), np.nan)
     lock_out = np.zeros(len(out_i), dtype=np.int32)
     ema_r, settle, found = 1.0, st.settle_n, False
-    z, p_env = np.zeros(3, complex), np.zeros(3)
+    z, p_env, w_last, lag = np.zeros(3, complex), np.zeros(3), 0j, 0j
     poles, g = _poles(nu, st.delta_rel, st.bw_rel, dt)
     o0 = 0
     a = 0
@@ -216,6 +218,7 @@ def frequency_tracker(u, start, st, nu):
         o1 = np.searchsorted(out_i, b)
         if not ok[a]:  # a run of untrusted samples: the filters restart, ν is kept
             z[:], p_env[:], ema_r, settle, found = 0.0, 0.0, 1.0, st.settle_n, False
+            w_last, lag = 0j, 0j
             nu_out[o0:o1] = nu
             a, o0 = b, o1
             continue
@@ -226,14 +229,25 @@ def frequency_tracker(u, start, st, nu):
         z = zs[:, -1].copy()
         pw = _ema(4.0 * (zs.real ** 2 + zs.imag ** 2), st.ema_env, p_env)
         p_env = pw[:, -1].copy()
+        w = zs.sum(axis=0)
+        lags = _ema(w * np.conj(np.concatenate(([w_last], w[:-1]))), st.ema_freq, lag)
+        w_last, lag = w[-1], lags[-1]
         settled = settle - np.arange(1, b - a + 1) <= 0
         settle = max(0, settle - (b - a))
         k = out_i[o0:o1] - a
         e = np.sqrt(pw[:, k])
+        with np.errstate(invalid="ignore"):
+            f = np.where(lags[k].real != 0.0, np.angle(lags[k]) / (2 * math.pi * dt), np.nan)
+        f_out[o0:o1] = f
 
         def locks(nu, ema_r):
-            return (settled[k] & (ema_r < st.r_lock) & (e[1] >= e[0]) & (e[1] >= e[2])
-                    & (e[1] ** 2 >= st.power_share * 2.0 * msu[a + k]) & (st.f_min < nu < st.f_max))
+            ok_nu = settled[k] & (st.f_min < nu < st.f_max)
+            power = 2.0 * st.power_share * msu[a + k]
+            centred = ok_nu & (ema_r < st.r_lock) & (e[1] >= e[0]) & (e[1] >= e[2]) & (e[1] ** 2 >= power)
+            seen = found | (np.concatenate(([0], np.cumsum(centred)[:-1])) > 0)  # locked before
+            with np.errstate(invalid="ignore"):
+                near = (np.abs(f / nu - 1.0) < st.delta_rel) & ((e ** 2).sum(axis=0) >= power)
+            return centred | (ok_nu & seen & near)
         step_now = (start + b - 1) % st.step == 0 and settle == 0 and np.all(p_env > 0.0)
         at_end = len(k) and k[-1] == b - a - 1
         before = slice(0, len(k) - 1 if step_now and at_end else len(k))
@@ -253,7 +267,7 @@ def frequency_tracker(u, start, st, nu):
         env[:, o0:o1] = e
         lock_out[o0:o1] = lk
         a, o0 = b, o1
-    return env.astype(np.float32), nu_out, lock_out
+    return env.astype(np.float32), nu_out, f_out, lock_out
 
 
 def _tracker_args(stage, seen):

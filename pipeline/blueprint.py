@@ -82,8 +82,9 @@ def torque_tabs(entities: set[str], rig: Rig | None, known: list[str]) -> list[T
         ("Validity (bitmask) and tracker lock",
          ["/torque/valid", *(f"{tr}/{s}/lock" for s in SENSORS)], "series"),
         ("Tracker envelopes", [f"{tr}/{s}/{e}" for s in SENSORS for e in ENVELOPES], "series"),
-        ("Tracker ν vs search range (Hz)",
-         [*(f"{tr}/{s}/nu" for s in SENSORS), "/torque/frequency", "/truth/frequency",
+        ("Tracker ν, line frequency vs search range (Hz)",
+         [*(f"{tr}/{s}/{k}" for s in SENSORS for k in ("nu", "frequency")), "/torque/frequency",
+          "/truth/frequency",
           f"{tr}/search_range/**"], "series"),
         ("Stiffness (N·m/rad)", ["/torque/stiffness", "/truth/stiffness"], "series"),
     ], known)

@@ -68,11 +68,14 @@ def test_phase_difference_twist_and_speed(torque):
 def test_frequency_tracker_follows_the_same_line(torque, sensor):
     stages, seen = torque
     stage = stages[f"FrequencyTracker:/torque/{sensor}/vibration"]
-    env, nu, lock = P.frequency_tracker(*P._tracker_args(stage, seen))
+    env, nu, freq, lock = P.frequency_tracker(*P._tracker_args(stage, seen))
     pre = f"/torque/tracker/{sensor}"
     ref_nu, ref_lock = _cat(seen, f"{pre}/nu"), _cat(seen, f"{pre}/lock")
     assert len(nu) == len(ref_nu)
     assert np.max(np.abs(nu / ref_nu - 1)) < 0.002
+    ref_f = _cat(seen, f"{pre}/frequency")
+    assert np.array_equal(np.isnan(freq), np.isnan(ref_f)) and np.isfinite(ref_f).mean() > 0.9
+    assert np.nanmax(np.abs(freq / ref_f - 1)) < 0.002
     assert np.mean(lock == ref_lock) > 0.99 and ref_lock.mean() > 0.5
     assert np.allclose(env[1], _cat(seen, f"{pre}/env_mid"), rtol=0.01, atol=1e-6)
 

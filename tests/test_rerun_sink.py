@@ -73,7 +73,7 @@ def test_rrd_holds_every_result_topic_and_the_blueprint(recording, tmp_path):
     assert np.array_equal(t, indices_to_ns(0, np.arange(1000), 1000.0))
     containers, views = rrd_blueprint(rrd)
     assert {"Torque", "Torque signals", "Clearance ecs1"} <= set(containers)
-    assert {"Speed (rad/s)", "Tracker ν vs search range (Hz)", "Clearance per blade (mm)",
+    assert {"Speed (rad/s)", "Tracker ν, line frequency vs search range (Hz)", "Clearance per blade (mm)",
             "Raw code with detected blade and gap extremes",
             "Clearance map: blade × revolution (mm)"} <= set(views)
     props = rrd_properties(rrd)

@@ -52,7 +52,8 @@ def simulated(tmp_path_factory, bench, name):
 
 MISSED_B = pytest.mark.xfail(strict=True, reason=(
     "target missed on bench B (95 Hz, 1 % damping, start 10 % high): frequency median error "
-    "1.3 % after 0.5 s (1.1 % during the stiffness fall), stiffness 2.6 %, torque 2.5 % (docs/torque.md)"))
+    "1.14 % after 0.5 s (0.87 % during the stiffness fall: met), stiffness 2.3 %, torque 2.2 %; "
+    "the line itself sits 2-3 % low for 0.3-0.8 s of this realisation (docs/torque.md)"))
 
 
 @pytest.fixture(scope="module", params=[BENCH_A, BENCH_B], ids=["A", "B"])

@@ -102,3 +102,37 @@ def test_tracker_stays_near_a_noise_driven_line_through_weak_drive(seed):
     assert np.quantile(e, 0.99) < 0.035
     assert np.median(e[lock]) < 0.006
     assert lock.mean() > 0.7
+
+
+def test_line_frequency_is_read_off_the_filters_not_off_nu():
+    """ν held 3 % below a tone (no steps at all): the frequency output still reads the tone."""
+    t = np.arange(20_000) / 10_000.0
+    u = np.sin(2 * np.pi * 165.0 * t) + 0.01 * np.random.default_rng(0).standard_normal(len(t))
+    tr = FrequencyTracker("/v", "/tr", f_min_hz=80.0, f_max_hz=250.0, f_init_hz=160.0,
+                          output_rate_hz=1000.0, gain=0.0, search_gain=0.0, reacquire_gain=0.0)
+    out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+    assert np.all(out["/tr/nu"] == 160.0)
+    assert np.max(np.abs(out["/tr/frequency"][300:] / 165.0 - 1)) < 0.003
+    assert np.isnan(out["/tr/frequency"][0])
+
+
+@pytest.mark.parametrize("seed", [20, 23])
+def test_tracker_stays_locked_on_a_noise_driven_line(seed):
+    """Once found, the lock holds while the line stays within a filter spacing of ν (it had
+    dropped whenever the envelopes looked off-centre), and the frequency output follows it."""
+    u = _noise_driven_line(seed)
+    tr = FrequencyTracker("/v", "/tr", f_min_hz=60.0, f_max_hz=170.0, f_init_hz=110.0,
+                          output_rate_hz=1000.0)
+    out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+    lock = out["/tr/lock"][1000:] > 0
+    e = np.abs(out["/tr/frequency"][1000:] / 100.0 - 1)
+    assert lock.mean() > 0.95
+    assert np.median(e[lock]) < 0.01 and np.quantile(e[lock], 0.99) < 0.05
+
+
+def test_tracker_does_not_lock_on_noise():
+    u = np.random.default_rng(4).standard_normal(40_000).astype(np.float32)
+    tr = FrequencyTracker("/v", "/tr", f_min_hz=60.0, f_max_hz=170.0, f_init_hz=110.0,
+                          output_rate_hz=1000.0)
+    out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+    assert out["/tr/lock"].mean() < 0.01

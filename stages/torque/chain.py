@@ -22,7 +22,7 @@ from .tracker import FrequencyTracker
 SENSORS = ("gearbox", "turbine")
 TABLE_KEYS = ("tooth_errors_gearbox_rad", "tooth_errors_turbine_rad")
 TRACKER_KEYS = ("delta_rel", "bandwidth_rel", "gain", "search_gain", "reacquire_gain", "search_when",
-                "step_s", "envelope_s", "lock_step", "power_share")
+                "step_s", "envelope_s", "lock_step", "power_share", "frequency_s")
 
 
 def _tooth_tables(r: TorqueRig) -> tuple[np.ndarray, np.ndarray] | None:
@@ -60,8 +60,8 @@ def build(torque_rig: TorqueRig) -> list[Stage]:
                                   tooth_tables=_tooth_tables(r)))
     (j1, j2), (i1, i2) = r.inertia_propellers, r.gear_ratios
     stages.append(StiffnessTorque("/torque/twist", "/torque/phase/flags",
-                                  "/torque/tracker/gearbox/nu", "/torque/tracker/gearbox/lock",
-                                  "/torque/tracker/turbine/nu", "/torque/tracker/turbine/lock",
+                                  "/torque/tracker/gearbox/frequency", "/torque/tracker/gearbox/lock",
+                                  "/torque/tracker/turbine/frequency", "/torque/tracker/turbine/lock",
                                   k_j=r.k_j,
                                   amplitude_ratio=r.inertia_turbine * (i1 ** 2 / j1 + i2 ** 2 / j2)))
     return stages

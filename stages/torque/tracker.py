@@ -19,9 +19,17 @@ often looks off-centre for a while when the drive is weak; a full-speed search t
 per cent away, and the slow tracking gain took most of a second to bring it back). ν is clamped to
 [f_min, f_max]; Δ and k_Φ are fixed fractions of ν (``delta_rel``, ``bandwidth_rel``).
 
+The line's frequency is read off the filters rather than off ν: w, the sum of the three filters'
+complex outputs (a passband about ±7 % of ν wide), turns by 2π·f·T per sample, so
+f = arg⟨w·w*₋₁⟩/(2π·T) with ⟨⟩ an exponential average over ``frequency_s`` (the power-weighted
+instantaneous frequency). It needs ν only to keep the line inside that passband: ν's own lag
+(about 0.3 s) and its excursions while the drive is weak stay out of f.
+
 Lock (the paper's |u − x2'| ≤ ε, normalised): the middle filter holds a large share of the input
 power (x̄2² ≥ ``power_share``·2·mean(u²)), its envelope is the largest of the three, the share of
-non-centred steps is below ``lock_step``, and ν is not at a clamp.
+non-centred steps is below ``lock_step``, and ν is not at a clamp. Once so locked since the last
+restart, the tracker stays locked while f is within Δ of ν and the three filters together hold
+that share of the power (a noise-driven line often looks off-centre to the envelopes for a while).
 After a gap or NaN the filters restart (ν kept) and the next search is a full-speed one again.
 """
 
@@ -37,7 +45,9 @@ from pipeline.errors import UserError
 
 from .grid import grid_range
 
-NU, MSU, EMA_R, SETTLE, P1, P2, P3, FOUND = range(8)  # scalar state; z (3 complex) is a (3, 2) array
+# scalar state; z (3 complex) is a (3, 2) array. R: the smoothed lag product w·w*₋₁ of the
+# three filters' sum w, and W: the last w (real, imaginary)
+NU, MSU, EMA_R, SETTLE, P1, P2, P3, FOUND, RR, RI, WR, WI = range(12)
 
 
 @njit(cache=True, error_model="numpy")
@@ -73,16 +83,17 @@ def _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g):
 @njit(cache=True, error_model="numpy")
 def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_rel, bw_rel, gain,
                    search_gain, search_when, r_lock, power_share, ema_step, ema_power, ema_env,
-                   settle_n, reacquire_gain):
+                   settle_n, reacquire_gain, ema_freq):
     """Run the three filters over ``u`` (from index ``start``); update ν on the step grid.
 
-    Returns, on the output grid (``index % out_period == 0``): the envelopes x̄1, x̄2, x̄3, ν (Hz)
-    and the lock indicator (0/1).
+    Returns, on the output grid (``index % out_period == 0``): the envelopes x̄1, x̄2, x̄3, ν (Hz),
+    the line's frequency (Hz; NaN until the filters have output) and the lock indicator (0/1).
     """
     first = -(-start // out_period)
     n_out = -(-(start + len(u)) // out_period) - first
     env = np.empty((3, n_out), dtype=np.float32)
     nu_out = np.empty(n_out)
+    f_out = np.empty(n_out)
     lock_out = np.empty(n_out, dtype=np.int32)
     pr = np.empty(3)
     pi_ = np.empty(3)
@@ -100,12 +111,19 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
             st[EMA_R] = 1.0
             st[SETTLE] = settle_n
             st[FOUND] = 0.0
+            st[RR:WI + 1] = 0.0
         else:
             for q in range(3):
                 re = pr[q] * z[q, 0] - pi_[q] * z[q, 1] + g[q] * x
                 im = pr[q] * z[q, 1] + pi_[q] * z[q, 0]
                 z[q, 0] = re
                 z[q, 1] = im
+            wr = z[0, 0] + z[1, 0] + z[2, 0]
+            wi = z[0, 1] + z[1, 1] + z[2, 1]
+            st[RR] += ema_freq * (wr * st[WR] + wi * st[WI] - st[RR])
+            st[RI] += ema_freq * (wi * st[WR] - wr * st[WI] - st[RI])
+            st[WR] = wr
+            st[WI] = wi
             st[MSU] += ema_power * (x * x - st[MSU])
             for q in range(3):
                 st[P1 + q] += ema_env * (4.0 * (z[q, 0] * z[q, 0] + z[q, 1] * z[q, 1]) - st[P1 + q])
@@ -128,13 +146,18 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
             for q in range(3):
                 env[q, m] = e[q]
             nu_out[m] = nu
-            locked = (st[SETTLE] == 0 and st[EMA_R] < r_lock and e[1] >= e[0] and e[1] >= e[2]
-                      and e[1] * e[1] >= power_share * 2.0 * st[MSU]
-                      and f_min < nu < f_max)
+            f = math.atan2(st[RI], st[RR]) / (2.0 * math.pi * dt) if st[RR] != 0.0 else np.nan
+            f_out[m] = f
+            settled = st[SETTLE] == 0 and f_min < nu < f_max
+            locked = (settled and st[EMA_R] < r_lock and e[1] >= e[0] and e[1] >= e[2]
+                      and e[1] * e[1] >= power_share * 2.0 * st[MSU])
+            if not locked and settled and st[FOUND] > 0:  # the line still within a spacing of ν
+                locked = (abs(f / nu - 1.0) < delta_rel
+                          and e[0] * e[0] + e[1] * e[1] + e[2] * e[2] >= power_share * 2.0 * st[MSU])
             lock_out[m] = 1 if locked else 0
             if locked:
                 st[FOUND] = 1.0
-    return env, nu_out, lock_out
+    return env, nu_out, f_out, lock_out
 
 
 class FrequencyTracker(Stage):
@@ -144,14 +167,18 @@ class FrequencyTracker(Stage):
                  f_init_hz: float, output_rate_hz: float, delta_rel: float = 0.05,
                  bandwidth_rel: float = 0.05, gain: float = 0.016, search_gain: float = 0.1,
                  reacquire_gain: float = 0.02, search_when: float = 0.8, step_s: float = 0.005,
-                 envelope_s: float = 0.04, lock_step: float = 0.2, power_share: float = 0.25):
+                 envelope_s: float = 0.04, lock_step: float = 0.2, power_share: float = 0.25,
+                 frequency_s: float = 0.1):
         self.inputs = (vibration,)
-        self.outputs = tuple(f"{prefix}/{n}" for n in ("env_low", "env_mid", "env_high", "nu", "lock"))
+        self.outputs = tuple(f"{prefix}/{n}" for n in ("env_low", "env_mid", "env_high", "nu",
+                                                            "frequency", "lock"))
         self.f_min, self.f_max, self.out_rate = f_min_hz, f_max_hz, output_rate_hz
         self.delta_rel, self.bw_rel, self.gain, self.step_s = delta_rel, bandwidth_rel, gain, step_s
         self.search_gain, self.search_when, self.envelope_s = search_gain, search_when, envelope_s
         self.r_lock, self.power_share, self.reacquire_gain = lock_step, power_share, reacquire_gain
-        self.st = np.array([f_init_hz, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        self.frequency_s = frequency_s
+        self.st = np.zeros(12)
+        self.st[NU], self.st[EMA_R] = f_init_hz, 1.0
         self.z = np.zeros((3, 2))
         self.rate = None
         self.next_start = None
@@ -168,6 +195,7 @@ class FrequencyTracker(Stage):
         self.ema_power = 1.0 - math.exp(-1.0 / (tau * fs))
         self.ema_env = 1.0 - math.exp(-1.0 / (self.envelope_s * fs))
         self.settle_n = int(math.ceil(2 * tau * fs))
+        self.ema_freq = 1.0 - math.exp(-1.0 / (self.frequency_s * fs))
         self.st[SETTLE] = self.settle_n
 
     def process(self, chunk: Chunk) -> list[Chunk]:
@@ -177,16 +205,18 @@ class FrequencyTracker(Stage):
             self.z[:] = 0.0  # a gap: keep ν, restart the filters and the lock evidence
             self.st[MSU], self.st[EMA_R], self.st[SETTLE], self.st[FOUND] = 0.0, 1.0, self.settle_n, 0.0
             self.st[P1:P3 + 1] = 0.0
+            self.st[RR:WI + 1] = 0.0
         if len(chunk):
             self.next_start = chunk.stop
-        env, nu, lock = tracker_kernel(
+        env, nu, freq, lock = tracker_kernel(
             chunk.samples.astype(np.float64), chunk.start, self.step, self.out_period, self.st,
             self.z, 1.0 / self.rate, self.f_min, self.f_max, self.delta_rel, self.bw_rel,
             self.gain, self.search_gain, self.search_when, self.r_lock, self.power_share,
-            self.ema_step, self.ema_power, self.ema_env, self.settle_n, self.reacquire_gain)
+            self.ema_step, self.ema_power, self.ema_env, self.settle_n, self.reacquire_gain,
+            self.ema_freq)
         first, _ = grid_range(chunk.start, chunk.stop, self.out_period)
         r = self.rate / self.out_period
-        units = ("V", "V", "V", "Hz", "")
-        data = (env[0], env[1], env[2], nu, lock)
+        units = ("V", "V", "V", "Hz", "Hz", "")
+        data = (env[0], env[1], env[2], nu, freq, lock)
         return [chunk.derive(x, signal=name, start=first, rate_hz=r, unit=u)
                 for name, x, u in zip(self.outputs, data, units)]
