@@ -23,6 +23,7 @@ from pipeline import Chunk, run_stage
 from pipeline.graph import collect
 from pipeline.mcap_source import McapSource
 from pipeline.sim.torque import scenario_from_dict, simulate
+from stages.torque.combine import StiffnessTorque
 from stages.torque.separate import Separate
 from stages.torque.tracker import FrequencyTracker
 
@@ -85,20 +86,21 @@ def load(path: Path) -> tuple:
 
 def score(b: dict, vib: dict, truth: np.ndarray, **tracker) -> tuple:
     """Fused frequency of both trackers: medians |e| after 0.5 s and in the ramp, stiffness, valid."""
-    f, lock = [], []
-    for v in vib.values():
-        tr = FrequencyTracker("v", "t", f_min_hz=b["f_min_hz"], f_max_hz=b["f_max_hz"],
+    outs = []
+    for name, v in vib.items():
+        tr = FrequencyTracker("v", name, f_min_hz=b["f_min_hz"], f_max_hz=b["f_max_hz"],
                               f_init_hz=b["f_init_hz"], output_rate_hz=1e3, **tracker)
         out = {}
         for c in run_stage(tr, [v]):
-            out.setdefault(c.signal, []).append(c.samples)
-        f.append(np.nan_to_num(np.concatenate(out["t/frequency"])))
-        lock.append(np.concatenate(out["t/lock"]).astype(np.float64))
+            out.setdefault(c.signal, []).append(c)
+        outs += [Chunk(k, 0, 1e3, np.concatenate([c.samples for c in out[f"{name}/{k}"]]), "")
+                 for k in ("frequency", "lock")]
+    n = len(outs[0])
     ratio = b["inertia_turbine"] * sum(i * i / j for i, j in zip(b["gear_ratios"], b["inertia_propellers"]))
-    w = [ratio ** 2 * lock[0], lock[1]]  # as StiffnessTorque: gearbox end first
-    n = min(len(f[0]), len(truth))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        fused = (w[0] * f[0] + w[1] * f[1]) / (w[0] + w[1])
+    fuse = StiffnessTorque("tw", "fl", "fg", "lg", "ft", "lt", k_j=1.0, amplitude_ratio=ratio)
+    fused = fuse.process(Chunk("tw", 0, 1e3, np.ones(n), ""),
+                         Chunk("fl", 0, 1e3, np.zeros(n, dtype=np.int32), ""), *outs)[0].samples
+    n = min(n, len(truth))
     e = fused[:n] / truth[:n] - 1
     with warnings.catch_warnings():  # a bench may have no valid sample in its ramp: NaN, said so
         warnings.simplefilter("ignore", RuntimeWarning)

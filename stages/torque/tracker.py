@@ -80,6 +80,19 @@ def _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g):
         g[q] = 1.0 - r
 
 
+@njit(cache=True)
+def restart(st, z, settle_n):
+    """After NaN input or a gap: ν kept; the filters, the line's lag product and the lock
+    evidence start again, and lock waits ``settle_n`` samples."""
+    z[:, :] = 0.0
+    st[MSU] = 0.0
+    st[P1:P3 + 1] = 0.0
+    st[RR:WI + 1] = 0.0
+    st[EMA_R] = 1.0
+    st[SETTLE] = settle_n
+    st[FOUND] = 0.0
+
+
 @njit(cache=True, error_model="numpy")
 def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_rel, bw_rel, gain,
                    search_gain, search_when, r_lock, power_share, ema_step, ema_power, ema_env,
@@ -105,13 +118,7 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
         i = start + k
         x = u[k]
         if not np.isfinite(x):
-            z[:, :] = 0.0
-            st[MSU] = 0.0
-            st[P1:P3 + 1] = 0.0
-            st[EMA_R] = 1.0
-            st[SETTLE] = settle_n
-            st[FOUND] = 0.0
-            st[RR:WI + 1] = 0.0
+            restart(st, z, settle_n)
         else:
             for q in range(3):
                 re = pr[q] * z[q, 0] - pi_[q] * z[q, 1] + g[q] * x
@@ -202,10 +209,7 @@ class FrequencyTracker(Stage):
         if self.rate is None:
             self._setup(chunk.rate_hz)
         if len(chunk) and self.next_start is not None and chunk.start != self.next_start:
-            self.z[:] = 0.0  # a gap: keep ν, restart the filters and the lock evidence
-            self.st[MSU], self.st[EMA_R], self.st[SETTLE], self.st[FOUND] = 0.0, 1.0, self.settle_n, 0.0
-            self.st[P1:P3 + 1] = 0.0
-            self.st[RR:WI + 1] = 0.0
+            restart(self.st, self.z, self.settle_n)  # a gap
         if len(chunk):
             self.next_start = chunk.stop
         env, nu, freq, lock = tracker_kernel(
