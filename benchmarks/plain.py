@@ -168,9 +168,13 @@ def _ema(x, a, y0=0.0, axis=-1):
 
 
 def _poles(nu, delta_rel, bw_rel, dt):
+    """The three poles, their input gain and ρ = H(−ν)/conj(H(ν)) of the filters' sum H."""
     om = nu * (1.0 + np.array([-1.0, 0.0, 1.0]) * delta_rel)
     r = math.exp(-math.pi * bw_rel * nu * dt)
-    return r * np.exp(2j * math.pi * om * dt), 1.0 - r
+    poles, g = r * np.exp(2j * math.pi * om * dt), 1.0 - r
+    rot = np.exp(-2j * math.pi * nu * dt)
+    rho = np.sum(g / (1.0 - poles * np.conj(rot))) / np.conj(np.sum(g / (1.0 - poles * rot)))
+    return poles, g, rho
 
 
 def _centre_step(p1, p2, p3):
@@ -211,7 +215,7 @@ def frequency_tracker(u, start, st, nu):
     lock_out = np.zeros(len(out_i), dtype=np.int32)
     ema_r, settle, found = 1.0, st.settle_n, False
     z, p_env, w_last, lag = np.zeros(3, complex), np.zeros(3), 0j, 0j
-    poles, g = _poles(nu, st.delta_rel, st.bw_rel, dt)
+    poles, g, rho = _poles(nu, st.delta_rel, st.bw_rel, dt)
     o0 = 0
     a = 0
     for b in ends:
@@ -230,6 +234,7 @@ def frequency_tracker(u, start, st, nu):
         pw = _ema(4.0 * (zs.real ** 2 + zs.imag ** 2), st.ema_env, p_env)
         p_env = pw[:, -1].copy()
         w = zs.sum(axis=0)
+        w -= rho * np.conj(w)  # the real input's negative-frequency image
         lags = _ema(w * np.conj(np.concatenate(([w_last], w[:-1]))), st.ema_freq, lag)
         w_last, lag = w[-1], lags[-1]
         settled = settle - np.arange(1, b - a + 1) <= 0
@@ -259,7 +264,7 @@ def frequency_tracker(u, start, st, nu):
             ema_r += st.ema_step * ((0.0 if centred else 1.0) - ema_r)
             gain = (st.reacquire_gain if found else st.search_gain) if ema_r > st.search_when else st.gain
             nu = min(max(nu + gain * st.delta_rel * nu * move, st.f_min), st.f_max)
-            poles, g = _poles(nu, st.delta_rel, st.bw_rel, dt)
+            poles, g, rho = _poles(nu, st.delta_rel, st.bw_rel, dt)
             if at_end:
                 lk[-1] = locks(nu, ema_r)[-1]
                 nu_out[o1 - 1] = nu

@@ -1,9 +1,11 @@
-"""The torque tracker's tuning set, scored: ``python -m benchmarks.tracker_tuning [--cache DIR]``.
+"""The torque tracker's tuning and validation sets, scored:
+``python -m benchmarks.tracker_tuning [--set tuning|validation] [--cache DIR] [key=value ...]``.
 
-90 simulated benches drawn at random within DESIGN.md's magnitudes (seeds 700-759: 60 low modes,
-55-120 Hz, ζ 1-1.5 %; seeds 800-829: 30 higher ones, 130-300 Hz, ζ 1-2 %), none of them a test
-bench; each 2.2 s with a ±10 % start, stiffness −4 % over 1.0-1.6 s and torque +12 % over
-1.2-1.6 s. Both sensors' vibration components (cached in DIR) go through the FrequencyTracker
+Each set is 90 simulated benches drawn at random within DESIGN.md's magnitudes (tuning: seeds
+700-759, 60 low modes, 55-120 Hz, ζ 1-1.5 %, and 800-829, 30 higher ones, 130-300 Hz, ζ 1-2 %;
+validation: seeds 900-959 and 1000-1029 alike, used only to check a choice made on the tuning
+set), none of them a test bench; each 2.2 s with a ±10 % start, stiffness −4 % over 1.0-1.6 s
+and torque +12 % over 1.2-1.6 s. Both sensors' vibration components (cached in DIR) go through the FrequencyTracker
 and are fused as in the chain; per set the mean of the test criteria is printed (docs/torque.md,
 "Tuning set"). Tracker keys from the command line (``gain=0.02``) override the defaults.
 """
@@ -27,9 +29,11 @@ from stages.torque.combine import StiffnessTorque
 from stages.torque.separate import Separate
 from stages.torque.tracker import FrequencyTracker
 
-# name: first seed, count, mode frequency range (Hz), damping range, first random-draw seed
-SETS = {"55-120 Hz": (700, 60, (55.0, 120.0), (0.01, 0.015), 7000),
-        "130-300 Hz": (800, 30, (130.0, 300.0), (0.01, 0.02), 7500)}
+# per set and part: first seed, count, mode frequency range (Hz), damping range, first random draw
+SETS = {"tuning": {"55-120 Hz": (700, 60, (55.0, 120.0), (0.01, 0.015), 7000),
+                   "130-300 Hz": (800, 30, (130.0, 300.0), (0.01, 0.02), 7500)},
+        "validation": {"55-120 Hz": (900, 60, (55.0, 120.0), (0.01, 0.015), 9100),
+                       "130-300 Hz": (1000, 30, (130.0, 300.0), (0.01, 0.02), 9300)}}
 
 
 def bench(seed: int, f_range, zeta_range, start_sign: int, draw: int) -> dict:
@@ -111,22 +115,27 @@ def score(b: dict, vib: dict, truth: np.ndarray, **tracker) -> tuple:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.tracker_tuning", description=__doc__)
-    p.add_argument("--cache", type=Path, default=Path("/tmp/rotorscope-tracker-tuning"))
+    p.add_argument("--set", choices=sorted(SETS), default="tuning",
+                   help="tuning: what the defaults were chosen on; validation: benches held out of that")
+    p.add_argument("--cache", type=Path, help="default: /tmp/rotorscope-tracker-SET")
     p.add_argument("keys", nargs="*", help="tracker keys, e.g. frequency_s=0.15")
     a = p.parse_args(argv)
     tracker = {k: float(v) for k, v in (kv.split("=", 1) for kv in a.keys)}
-    a.cache.mkdir(parents=True, exist_ok=True)
+    cache = a.cache or Path(f"/tmp/rotorscope-tracker-{a.set}")
+    cache.mkdir(parents=True, exist_ok=True)
     print("| set | frequency | f during ramp | stiffness | valid | signed mean error | benches meeting every target |")
     print("|---|---|---|---|---|---|---|")
-    for name, (first, count, f_range, zeta_range, draw) in SETS.items():
-        jobs = [(a.cache, first + k, f_range, zeta_range, draw + k) for k in range(count)]
+    for name, (first, count, f_range, zeta_range, draw) in SETS[a.set].items():
+        jobs = [(cache, first + k, f_range, zeta_range, draw + k) for k in range(count)]
         with Pool(2) as pool:
             files = pool.map(prepare, jobs)
         r = np.array([score(*load(f), **tracker) for f in files])
         ok = (r[:, 0] < 0.01) & (r[:, 1] < 0.01) & (r[:, 2] < 0.02) & (r[:, 3] > 0.6)
-        print(f"| {name} ({count}) | {100 * r[:, 0].mean():.2f} % | {100 * np.nanmean(r[:, 1]):.2f} % "
-              f"| {100 * r[:, 2].mean():.2f} % | {100 * r[:, 3].mean():.0f} % | {100 * r[:, 4].mean():+.2f} % "
-              f"| {ok.sum()} |")
+        dead = int(np.isnan(r[:, 0]).sum())  # never valid after 0.5 s: left out of the means
+        m = np.nanmean(r, axis=0)
+        print(f"| {name} ({count}) | {100 * m[0]:.2f} % | {100 * m[1]:.2f} % | {100 * m[2]:.2f} % "
+              f"| {100 * r[:, 3].mean():.0f} % | {100 * m[4]:+.2f} % | {ok.sum()}"
+              + (f" ({dead} never valid)" if dead else "") + " |")
     return 0
 
 

@@ -52,7 +52,7 @@ def simulated(tmp_path_factory, bench, name):
 
 MISSED_B = pytest.mark.xfail(strict=True, reason=(
     "target missed on bench B (95 Hz, 1 % damping, start 10 % high): frequency median error "
-    "1.14 % after 0.5 s (0.87 % during the stiffness fall: met), stiffness 2.3 %, torque 2.2 %; "
+    "1.17 % after 0.5 s (0.998 % during the stiffness fall: met), stiffness 2.35 %, torque 2.2 %; "
     "the line itself sits 2-3 % low for 0.3-0.8 s of this realisation (docs/torque.md)"))
 
 

@@ -116,6 +116,18 @@ def test_line_frequency_is_read_off_the_filters_not_off_nu():
     assert np.isnan(out["/tr/frequency"][0])
 
 
+@pytest.mark.parametrize("offset", [0.0, 0.03, -0.03])
+def test_a_real_tone_reads_without_its_negative_frequency_image(offset):
+    """A real input leaves an image at −f in the filters' sum; uncorrected it read this tone about
+    0.25 % low (0.14 % at Δ = 5 %, 0.36 % at 8 %)."""
+    f = 160.0 * (1 + offset)
+    u = np.sin(2 * np.pi * f * np.arange(20_000) / 10_000.0)
+    tr = FrequencyTracker("/v", "/tr", f_min_hz=80.0, f_max_hz=250.0, f_init_hz=160.0,
+                          output_rate_hz=1000.0, gain=0.0, search_gain=0.0, reacquire_gain=0.0)
+    out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+    assert abs(out["/tr/frequency"][-1] / f - 1) < 0.0005
+
+
 @pytest.mark.parametrize("seed", [20, 23])
 def test_tracker_stays_locked_on_a_noise_driven_line(seed):
     """Once found, the lock holds while the line stays within a filter spacing of ν (it had

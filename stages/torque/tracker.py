@@ -20,10 +20,12 @@ per cent away, and the slow tracking gain took most of a second to bring it back
 [f_min, f_max]; Δ and k_Φ are fixed fractions of ν (``delta_rel``, ``bandwidth_rel``).
 
 The line's frequency is read off the filters rather than off ν: w, the sum of the three filters'
-complex outputs (a passband about ±7 % of ν wide), turns by 2π·f·T per sample, so
+complex outputs (a passband about ±10 % of ν wide), turns by 2π·f·T per sample, so
 f = arg⟨w·w*₋₁⟩/(2π·T) with ⟨⟩ an exponential average over ``frequency_s`` (the power-weighted
-instantaneous frequency). It needs ν only to keep the line inside that passband: ν's own lag
-(about 0.3 s) and its excursions while the drive is weak stay out of f.
+instantaneous frequency). The input is real, so w also holds a weak image at −f, ρ·conj(w) with
+ρ = H(−ν)/conj(H(ν)) from the filters' own response; it is subtracted first (left in, it read a
+tone 0.14 % low at Δ = 5 %, 0.36 % at 8 %). f needs ν only to keep the line inside the passband:
+ν's own lag (about 0.3 s) and its excursions while the drive is weak stay out of f.
 
 Lock (the paper's |u − x2'| ≤ ε, normalised): the middle filter holds a large share of the input
 power (x̄2² ≥ ``power_share``·2·mean(u²)), its envelope is the largest of the three, the share of
@@ -35,6 +37,7 @@ After a gap or NaN the filters restart (ν kept) and the next search is a full-s
 
 from __future__ import annotations
 
+import cmath
 import math
 
 import numpy as np
@@ -80,6 +83,19 @@ def _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g):
         g[q] = 1.0 - r
 
 
+@njit(cache=True, error_model="numpy")
+def _image(nu, dt, pr, pi_, g):
+    """ρ = H(−ν)/conj(H(ν)), H the three filters' summed response: a real input at ν leaves in
+    their sum w a negative-frequency image ρ·conj(w), which would bias arg⟨w·w*₋₁⟩ low."""
+    rot = cmath.exp(-2j * math.pi * nu * dt)
+    h_pos, h_neg = 0j, 0j
+    for q in range(3):
+        pole = complex(pr[q], pi_[q])
+        h_pos += g[q] / (1.0 - pole * rot)
+        h_neg += g[q] / (1.0 - pole * rot.conjugate())
+    return h_neg / h_pos.conjugate()
+
+
 @njit(cache=True)
 def restart(st, z, settle_n):
     """After NaN input or a gap: ν kept; the filters, the line's lag product and the lock
@@ -114,6 +130,7 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
     e = np.empty(3)
     nu = st[NU]
     _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g)
+    rho = _image(nu, dt, pr, pi_, g)
     for k in range(len(u)):
         i = start + k
         x = u[k]
@@ -125,8 +142,9 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
                 im = pr[q] * z[q, 1] + pi_[q] * z[q, 0]
                 z[q, 0] = re
                 z[q, 1] = im
-            wr = z[0, 0] + z[1, 0] + z[2, 0]
-            wi = z[0, 1] + z[1, 1] + z[2, 1]
+            w = complex(z[0, 0] + z[1, 0] + z[2, 0], z[0, 1] + z[1, 1] + z[2, 1])
+            w -= rho * w.conjugate()
+            wr, wi = w.real, w.imag
             st[RR] += ema_freq * (wr * st[WR] + wi * st[WI] - st[RR])
             st[RI] += ema_freq * (wi * st[WR] - wr * st[WI] - st[RI])
             st[WR] = wr
@@ -148,6 +166,7 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
             nu = min(max(nu + a * delta_rel * nu * move, f_min), f_max)  # eq. 20 and the clamp
             st[NU] = nu
             _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g)
+            rho = _image(nu, dt, pr, pi_, g)
         if i % out_period == 0:
             m = i // out_period - first
             for q in range(3):
@@ -171,8 +190,8 @@ class FrequencyTracker(Stage):
     """vibration component -> envelopes, ν (Hz) and lock of one sensor, at the output rate."""
 
     def __init__(self, vibration: str, prefix: str, *, f_min_hz: float, f_max_hz: float,
-                 f_init_hz: float, output_rate_hz: float, delta_rel: float = 0.05,
-                 bandwidth_rel: float = 0.05, gain: float = 0.016, search_gain: float = 0.1,
+                 f_init_hz: float, output_rate_hz: float, delta_rel: float = 0.065,
+                 bandwidth_rel: float = 0.065, gain: float = 0.016, search_gain: float = 0.1,
                  reacquire_gain: float = 0.02, search_when: float = 0.8, step_s: float = 0.005,
                  envelope_s: float = 0.04, lock_step: float = 0.2, power_share: float = 0.25,
                  frequency_s: float = 0.1):
