@@ -21,6 +21,7 @@ from scipy.interpolate import PchipInterpolator
 from stages.clearance import kernels as CK
 from stages.clearance.estimate import TEMPERATURE_RATE_HZ
 from stages.torque.phase import HYSTERESIS
+from stages.torque.tracker import BAND_ORDER
 
 from .chain_stages import batches
 from .timing import best_time
@@ -167,14 +168,17 @@ def _ema(x, a, y0=0.0, axis=-1):
     return y
 
 
-def _poles(nu, delta_rel, bw_rel, dt):
-    """The three poles, their input gain and ρ = H(−ν)/conj(H(ν)) of the filters' sum H."""
+def _poles(nu, delta_rel, bw_rel, band_rel, dt):
+    """The three resonant filters' poles and input gain, and the reading band's poles and gains
+    (a Butterworth low-pass of cut-off band_rel·ν shifted up to ν, each section unit gain at ν)."""
     om = nu * (1.0 + np.array([-1.0, 0.0, 1.0]) * delta_rel)
     r = math.exp(-math.pi * bw_rel * nu * dt)
     poles, g = r * np.exp(2j * math.pi * om * dt), 1.0 - r
-    rot = np.exp(-2j * math.pi * nu * dt)
-    rho = np.sum(g / (1.0 - poles * np.conj(rot))) / np.conj(np.sum(g / (1.0 - poles * rot)))
-    return poles, g, rho
+    k = np.arange(BAND_ORDER)
+    unit = np.exp(1j * math.pi * (2 * k + BAND_ORDER + 1) / (2 * BAND_ORDER))  # Butterworth poles
+    s = 2 * math.pi * nu * (band_rel * unit + 1j)
+    band = np.exp(s * dt)
+    return poles, g, band, 1.0 - band * np.exp(-2j * math.pi * nu * dt)
 
 
 def _centre_step(p1, p2, p3):
@@ -191,8 +195,9 @@ def frequency_tracker(u, start, st, nu):
     """Envelopes, ν, the line's frequency and lock on the output grid from ν = ``nu``; ``st`` a
     FrequencyTracker set up for u's rate (its parameters only).
 
-    The three resonant filters (eq. 18, complex one-pole form), the envelope smoothing and the
-    lag product of the filters' sum run with ``lfilter`` over each block of ``step`` samples;
+    The three resonant filters (eq. 18, complex one-pole form), the envelope smoothing, the
+    reading band (complex one-pole sections in cascade), its leaky integral and their two lag
+    products run with ``lfilter`` over each block of ``step`` samples;
     between blocks ν moves by eq. 19-20 (the Newton step on 1/x̄² of the stage, search and
     re-search gains, clamp). The update is sequential, so the blocks are a Python loop. The
     input power's smoothing does not depend on ν and is one ``lfilter`` per run of trusted
@@ -214,15 +219,16 @@ def frequency_tracker(u, start, st, nu):
     f_out = np.full(len(out_i), np.nan)
     lock_out = np.zeros(len(out_i), dtype=np.int32)
     ema_r, settle, found = 1.0, st.settle_n, False
-    z, p_env, w_last, lag = np.zeros(3, complex), np.zeros(3), 0j, 0j
-    poles, g, rho = _poles(nu, st.delta_rel, st.bw_rel, dt)
+    z, p_env = np.zeros(3, complex), np.zeros(3)
+    yb, last, lag = np.zeros(BAND_ORDER + 1, complex), np.zeros(2, complex), np.zeros(2, complex)
+    poles, g, band, band_g = _poles(nu, st.delta_rel, st.bw_rel, st.band_rel, dt)
     o0 = 0
     a = 0
     for b in ends:
         o1 = np.searchsorted(out_i, b)
         if not ok[a]:  # a run of untrusted samples: the filters restart, ν is kept
             z[:], p_env[:], ema_r, settle, found = 0.0, 0.0, 1.0, st.settle_n, False
-            w_last, lag = 0j, 0j
+            yb[:], last[:], lag[:] = 0.0, 0.0, 0.0
             nu_out[o0:o1] = nu
             a, o0 = b, o1
             continue
@@ -233,16 +239,21 @@ def frequency_tracker(u, start, st, nu):
         z = zs[:, -1].copy()
         pw = _ema(4.0 * (zs.real ** 2 + zs.imag ** 2), st.ema_env, p_env)
         p_env = pw[:, -1].copy()
-        w = zs.sum(axis=0)
-        w -= rho * np.conj(w)  # the real input's negative-frequency image
-        lags = _ema(w * np.conj(np.concatenate(([w_last], w[:-1]))), st.ema_freq, lag)
-        w_last, lag = w[-1], lags[-1]
+        y = x.astype(complex)
+        for q in range(BAND_ORDER):
+            y, _ = signal.lfilter([band_g[q]], [1.0, -band[q]], y, zi=[band[q] * yb[q]])
+            yb[q] = y[-1]
+        yx, _ = signal.lfilter([dt], [1.0, -st.leak], y, zi=[st.leak * yb[-1]])
+        yb[-1] = yx[-1]
+        both = np.stack([y, yx])
+        lags = _ema(both * np.conj(np.concatenate((last[:, None], both[:, :-1]), axis=1)), st.ema_freq, lag)
+        last, lag = both[:, -1].copy(), lags[:, -1].copy()
         settled = settle - np.arange(1, b - a + 1) <= 0
         settle = max(0, settle - (b - a))
         k = out_i[o0:o1] - a
         e = np.sqrt(pw[:, k])
         with np.errstate(invalid="ignore"):
-            f = np.where(lags[k].real != 0.0, np.angle(lags[k]) / (2 * math.pi * dt), np.nan)
+            f = np.where(lags[0, k] != 0.0, np.angle(lags[:, k]).sum(axis=0) / (4 * math.pi * dt), np.nan)
         f_out[o0:o1] = f
 
         def locks(nu, ema_r):
@@ -264,7 +275,7 @@ def frequency_tracker(u, start, st, nu):
             ema_r += st.ema_step * ((0.0 if centred else 1.0) - ema_r)
             gain = (st.reacquire_gain if found else st.search_gain) if ema_r > st.search_when else st.gain
             nu = min(max(nu + gain * st.delta_rel * nu * move, st.f_min), st.f_max)
-            poles, g, rho = _poles(nu, st.delta_rel, st.bw_rel, dt)
+            poles, g, band, band_g = _poles(nu, st.delta_rel, st.bw_rel, st.band_rel, dt)
             if at_end:
                 lk[-1] = locks(nu, ema_r)[-1]
                 nu_out[o1 - 1] = nu

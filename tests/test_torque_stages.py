@@ -104,7 +104,7 @@ def test_tracker_stays_near_a_noise_driven_line_through_weak_drive(seed):
     assert lock.mean() > 0.7
 
 
-def test_line_frequency_is_read_off_the_filters_not_off_nu():
+def test_line_frequency_is_read_off_its_band_not_off_nu():
     """ν held 3 % below a tone (no steps at all): the frequency output still reads the tone."""
     t = np.arange(20_000) / 10_000.0
     u = np.sin(2 * np.pi * 165.0 * t) + 0.01 * np.random.default_rng(0).standard_normal(len(t))
@@ -118,14 +118,28 @@ def test_line_frequency_is_read_off_the_filters_not_off_nu():
 
 @pytest.mark.parametrize("offset", [0.0, 0.03, -0.03])
 def test_a_real_tone_reads_without_its_negative_frequency_image(offset):
-    """A real input leaves an image at −f in the filters' sum; uncorrected it read this tone about
-    0.25 % low (0.14 % at Δ = 5 %, 0.36 % at 8 %)."""
+    """A real input leaves an image at −f in any complex band; in the three resonant filters' sum
+    it read this tone about 0.25 % low until subtracted; the flat band's is under 10⁻³."""
     f = 160.0 * (1 + offset)
     u = np.sin(2 * np.pi * f * np.arange(20_000) / 10_000.0)
     tr = FrequencyTracker("/v", "/tr", f_min_hz=80.0, f_max_hz=250.0, f_init_hz=160.0,
                           output_rate_hz=1000.0, gain=0.0, search_gain=0.0, reacquire_gain=0.0)
     out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
     assert abs(out["/tr/frequency"][-1] / f - 1) < 0.0005
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_reading_of_a_noise_driven_line_hardly_leans_towards_nu(seed):
+    """ν held 3 % below and 3 % above a noise-driven line: the mean reading moves by under 0.2 %
+    either way (0.15-0.17 % on these seeds; read off the three filters' sum, 0.24-0.29 %)."""
+    u = _noise_driven_line(seed)
+    means = []
+    for nu in (97.0, 103.0):
+        tr = FrequencyTracker("/v", "/tr", f_min_hz=60.0, f_max_hz=170.0, f_init_hz=nu,
+                              output_rate_hz=1000.0, gain=0.0, search_gain=0.0, reacquire_gain=0.0)
+        out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+        means.append(np.mean(out["/tr/frequency"][1000:]))
+    assert (means[1] - means[0]) / 2 < 0.2  # Hz, of 100
 
 
 @pytest.mark.parametrize("seed", [20, 23])

@@ -22,7 +22,8 @@ from .tracker import FrequencyTracker
 SENSORS = ("gearbox", "turbine")
 TABLE_KEYS = ("tooth_errors_gearbox_rad", "tooth_errors_turbine_rad")
 TRACKER_KEYS = ("delta_rel", "bandwidth_rel", "gain", "search_gain", "reacquire_gain", "search_when",
-                "step_s", "envelope_s", "lock_step", "power_share", "frequency_s")
+                "step_s", "envelope_s", "lock_step", "power_share", "frequency_s",
+                "band_rel")
 
 
 def _tooth_tables(r: TorqueRig) -> tuple[np.ndarray, np.ndarray] | None:

@@ -19,13 +19,18 @@ often looks off-centre for a while when the drive is weak; a full-speed search t
 per cent away, and the slow tracking gain took most of a second to bring it back). ν is clamped to
 [f_min, f_max]; Δ and k_Φ are fixed fractions of ν (``delta_rel``, ``bandwidth_rel``).
 
-The line's frequency is read off the filters rather than off ν: w, the sum of the three filters'
-complex outputs (a passband about ±10 % of ν wide), turns by 2π·f·T per sample, so
-f = arg⟨w·w*₋₁⟩/(2π·T) with ⟨⟩ an exponential average over ``frequency_s`` (the power-weighted
-instantaneous frequency). The input is real, so w also holds a weak image at −f, ρ·conj(w) with
-ρ = H(−ν)/conj(H(ν)) from the filters' own response; it is subtracted first (left in, it read a
-tone 0.14 % low at Δ = 5 %, 0.36 % at 8 %). f needs ν only to keep the line inside the passband:
-ν's own lag (about 0.3 s) and its excursions while the drive is weak stay out of f.
+The line's frequency is read off a band of its own rather than off ν: y, the input through a
+flat band around ν (a Butterworth low-pass of cut-off ``band_rel``·ν, of order BAND_ORDER,
+shifted up to ν), turns by 2π·f·T per sample, so f = arg⟨y·y*₋₁⟩/(2π·T) with ⟨⟩ an
+exponential average over ``frequency_s`` (the power-weighted instantaneous frequency). The band
+is flat where the line is: read off the three resonant filters' sum, the same average leaned
+towards ν whenever ν sat off the line (ν held 3 % off a noise-driven line moved it by 0.25-0.3 %,
+the flat band's by 0.15-0.17 %). A noise-driven line is a Lorentzian with wide tails, so what the band weights
+there moves the reading: the vibration EMF follows the torsional velocity (eq. 14), whose
+spectrum leans the line's centroid high, and its integral's leans it low by as much; f is the
+mean of the two readings (the integral leaks below LEAK_REL·f_min). The band's image at −ν is
+under 10⁻³ of the line and left in. f needs ν only to keep the line inside the band: ν's own
+lag (about 0.3 s) and its excursions while the drive is weak stay out of f.
 
 Lock (the paper's |u − x2'| ≤ ε, normalised): the middle filter holds a large share of the input
 power (x̄2² ≥ ``power_share``·2·mean(u²)), its envelope is the largest of the three, the share of
@@ -48,9 +53,14 @@ from pipeline.errors import UserError
 
 from .grid import grid_range
 
-# scalar state; z (3 complex) is a (3, 2) array. R: the smoothed lag product w·w*₋₁ of the
-# three filters' sum w, and W: the last w (real, imaginary)
-NU, MSU, EMA_R, SETTLE, P1, P2, P3, FOUND, RR, RI, WR, WI = range(12)
+# scalar state; z (3 complex) is a (3, 2) array
+NU, MSU, EMA_R, SETTLE, P1, P2, P3, FOUND = range(8)
+# the reading band's complex state: its four sections, the integral of its output, the last
+# output and integral, and their smoothed lag products
+B_SECTIONS, B_INT, B_LAST, B_LAST_INT, B_RV, B_RX = 0, 4, 5, 6, 7, 8
+BAND_STATE = 9
+BAND_ORDER = 4
+LEAK_REL = 0.1
 
 
 @njit(cache=True, error_model="numpy")
@@ -84,35 +94,33 @@ def _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g):
 
 
 @njit(cache=True, error_model="numpy")
-def _image(nu, dt, pr, pi_, g):
-    """ρ = H(−ν)/conj(H(ν)), H the three filters' summed response: a real input at ν leaves in
-    their sum w a negative-frequency image ρ·conj(w), which would bias arg⟨w·w*₋₁⟩ low."""
-    rot = cmath.exp(-2j * math.pi * nu * dt)
-    h_pos, h_neg = 0j, 0j
-    for q in range(3):
-        pole = complex(pr[q], pi_[q])
-        h_pos += g[q] / (1.0 - pole * rot)
-        h_neg += g[q] / (1.0 - pole * rot.conjugate())
-    return h_neg / h_pos.conjugate()
+def _band_poles(nu, band_rel, dt, bp, bg):
+    """The reading band: a Butterworth low-pass of cut-off ``band_rel``·ν shifted up to ν, as
+    BAND_ORDER complex one-pole sections (impulse-invariant poles ``bp``), each of unit gain at ν."""
+    wc, rot = 2.0 * math.pi * band_rel * nu, 2.0j * math.pi * nu
+    for k in range(BAND_ORDER):
+        s = wc * cmath.exp(1j * math.pi * (2 * k + BAND_ORDER + 1) / (2 * BAND_ORDER)) + rot
+        bp[k] = cmath.exp(s * dt)
+        bg[k] = 1.0 - bp[k] * cmath.exp(-rot * dt)
 
 
 @njit(cache=True)
-def restart(st, z, settle_n):
-    """After NaN input or a gap: ν kept; the filters, the line's lag product and the lock
-    evidence start again, and lock waits ``settle_n`` samples."""
+def restart(st, z, band, settle_n):
+    """After NaN input or a gap: ν kept; the filters, the reading band, its lag products and the
+    lock evidence start again, and lock waits ``settle_n`` samples."""
     z[:, :] = 0.0
+    band[:] = 0.0
     st[MSU] = 0.0
     st[P1:P3 + 1] = 0.0
-    st[RR:WI + 1] = 0.0
     st[EMA_R] = 1.0
     st[SETTLE] = settle_n
     st[FOUND] = 0.0
 
 
 @njit(cache=True, error_model="numpy")
-def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_rel, bw_rel, gain,
-                   search_gain, search_when, r_lock, power_share, ema_step, ema_power, ema_env,
-                   settle_n, reacquire_gain, ema_freq):
+def tracker_kernel(u, start, step, out_period, st, z, band, dt, f_min, f_max, delta_rel, bw_rel,
+                   gain, search_gain, search_when, r_lock, power_share, ema_step, ema_power,
+                   ema_env, settle_n, reacquire_gain, ema_freq, band_rel, leak):
     """Run the three filters over ``u`` (from index ``start``); update ν on the step grid.
 
     Returns, on the output grid (``index % out_period == 0``): the envelopes x̄1, x̄2, x̄3, ν (Hz),
@@ -128,27 +136,32 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
     pi_ = np.empty(3)
     g = np.empty(3)
     e = np.empty(3)
+    bp = np.empty(BAND_ORDER, dtype=np.complex128)
+    bg = np.empty(BAND_ORDER, dtype=np.complex128)
     nu = st[NU]
     _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g)
-    rho = _image(nu, dt, pr, pi_, g)
+    _band_poles(nu, band_rel, dt, bp, bg)
     for k in range(len(u)):
         i = start + k
         x = u[k]
         if not np.isfinite(x):
-            restart(st, z, settle_n)
+            restart(st, z, band, settle_n)
         else:
             for q in range(3):
                 re = pr[q] * z[q, 0] - pi_[q] * z[q, 1] + g[q] * x
                 im = pr[q] * z[q, 1] + pi_[q] * z[q, 0]
                 z[q, 0] = re
                 z[q, 1] = im
-            w = complex(z[0, 0] + z[1, 0] + z[2, 0], z[0, 1] + z[1, 1] + z[2, 1])
-            w -= rho * w.conjugate()
-            wr, wi = w.real, w.imag
-            st[RR] += ema_freq * (wr * st[WR] + wi * st[WI] - st[RR])
-            st[RI] += ema_freq * (wi * st[WR] - wr * st[WI] - st[RI])
-            st[WR] = wr
-            st[WI] = wi
+            y = complex(x)
+            for k2 in range(BAND_ORDER):
+                y = bp[k2] * band[B_SECTIONS + k2] + bg[k2] * y
+                band[B_SECTIONS + k2] = y
+            yx = leak * band[B_INT] + dt * y
+            band[B_INT] = yx
+            band[B_RV] += ema_freq * (y * band[B_LAST].conjugate() - band[B_RV])
+            band[B_RX] += ema_freq * (yx * band[B_LAST_INT].conjugate() - band[B_RX])
+            band[B_LAST] = y
+            band[B_LAST_INT] = yx
             st[MSU] += ema_power * (x * x - st[MSU])
             for q in range(3):
                 st[P1 + q] += ema_env * (4.0 * (z[q, 0] * z[q, 0] + z[q, 1] * z[q, 1]) - st[P1 + q])
@@ -166,13 +179,14 @@ def tracker_kernel(u, start, step, out_period, st, z, dt, f_min, f_max, delta_re
             nu = min(max(nu + a * delta_rel * nu * move, f_min), f_max)  # eq. 20 and the clamp
             st[NU] = nu
             _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g)
-            rho = _image(nu, dt, pr, pi_, g)
+            _band_poles(nu, band_rel, dt, bp, bg)
         if i % out_period == 0:
             m = i // out_period - first
             for q in range(3):
                 env[q, m] = e[q]
             nu_out[m] = nu
-            f = math.atan2(st[RI], st[RR]) / (2.0 * math.pi * dt) if st[RR] != 0.0 else np.nan
+            rv, rx = band[B_RV], band[B_RX]
+            f = (cmath.phase(rv) + cmath.phase(rx)) / (4.0 * math.pi * dt) if rv != 0.0 else np.nan
             f_out[m] = f
             settled = st[SETTLE] == 0 and f_min < nu < f_max
             locked = (settled and st[EMA_R] < r_lock and e[1] >= e[0] and e[1] >= e[2]
@@ -194,7 +208,7 @@ class FrequencyTracker(Stage):
                  bandwidth_rel: float = 0.065, gain: float = 0.016, search_gain: float = 0.1,
                  reacquire_gain: float = 0.02, search_when: float = 0.8, step_s: float = 0.005,
                  envelope_s: float = 0.04, lock_step: float = 0.2, power_share: float = 0.25,
-                 frequency_s: float = 0.1):
+                 frequency_s: float = 0.1, band_rel: float = 0.2):
         self.inputs = (vibration,)
         self.outputs = tuple(f"{prefix}/{n}" for n in ("env_low", "env_mid", "env_high", "nu",
                                                             "frequency", "lock"))
@@ -202,10 +216,11 @@ class FrequencyTracker(Stage):
         self.delta_rel, self.bw_rel, self.gain, self.step_s = delta_rel, bandwidth_rel, gain, step_s
         self.search_gain, self.search_when, self.envelope_s = search_gain, search_when, envelope_s
         self.r_lock, self.power_share, self.reacquire_gain = lock_step, power_share, reacquire_gain
-        self.frequency_s = frequency_s
-        self.st = np.zeros(12)
+        self.frequency_s, self.band_rel = frequency_s, band_rel
+        self.st = np.zeros(8)
         self.st[NU], self.st[EMA_R] = f_init_hz, 1.0
         self.z = np.zeros((3, 2))
+        self.band = np.zeros(BAND_STATE, dtype=np.complex128)
         self.rate = None
         self.next_start = None
 
@@ -222,21 +237,22 @@ class FrequencyTracker(Stage):
         self.ema_env = 1.0 - math.exp(-1.0 / (self.envelope_s * fs))
         self.settle_n = int(math.ceil(2 * tau * fs))
         self.ema_freq = 1.0 - math.exp(-1.0 / (self.frequency_s * fs))
+        self.leak = math.exp(-2.0 * math.pi * LEAK_REL * self.f_min / fs)
         self.st[SETTLE] = self.settle_n
 
     def process(self, chunk: Chunk) -> list[Chunk]:
         if self.rate is None:
             self._setup(chunk.rate_hz)
         if len(chunk) and self.next_start is not None and chunk.start != self.next_start:
-            restart(self.st, self.z, self.settle_n)  # a gap
+            restart(self.st, self.z, self.band, self.settle_n)  # a gap
         if len(chunk):
             self.next_start = chunk.stop
         env, nu, freq, lock = tracker_kernel(
             chunk.samples.astype(np.float64), chunk.start, self.step, self.out_period, self.st,
-            self.z, 1.0 / self.rate, self.f_min, self.f_max, self.delta_rel, self.bw_rel,
+            self.z, self.band, 1.0 / self.rate, self.f_min, self.f_max, self.delta_rel, self.bw_rel,
             self.gain, self.search_gain, self.search_when, self.r_lock, self.power_share,
             self.ema_step, self.ema_power, self.ema_env, self.settle_n, self.reacquire_gain,
-            self.ema_freq)
+            self.ema_freq, self.band_rel, self.leak)
         first, _ = grid_range(chunk.start, chunk.stop, self.out_period)
         r = self.rate / self.out_period
         units = ("V", "V", "V", "Hz", "Hz", "")
