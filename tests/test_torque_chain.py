@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from benchmarks.frequency_limit import bench
 from pipeline import Chunk, Pipeline
 from pipeline.graph import collect
 from pipeline.mcap_source import McapSource
@@ -14,18 +15,9 @@ from stages.torque import flags as F
 from stages.torque.chain import build
 
 OUT_RATE = 1000.0
-# tuned on the demo (seed 0, 40 teeth, 120 Hz) and seeds 1-2; these benches differ in all of it
-BENCH_A = dict(seed=21, duration_s=2.2, sample_rate_hz=100_000.0, teeth=48, speed_rpm=13_000.0,
-               natural_frequency_hz=170.0, damping_ratio=0.012, inertia_turbine=2.0,
-               inertia_propellers=[160.0, 150.0], gear_ratios=[5.8, 5.6], design_torque_nm=14_000.0,
-               torque_nm=[[0.0, 14_000.0]], stiffness_factor=[[0.0, 1.0], [1.0, 1.0], [1.6, 0.96]],
-               mount_phase_rad=2.7, f_min_hz=100.0, f_max_hz=280.0, f_init_hz=153.0)
-BENCH_B = dict(seed=33, duration_s=2.2, sample_rate_hz=50_000.0, teeth=34, speed_rpm=7_000.0,
-               natural_frequency_hz=95.0, damping_ratio=0.01, inertia_turbine=1.5,
-               inertia_propellers=[130.0, 120.0], gear_ratios=[5.0, 5.2], design_torque_nm=7_000.0,
-               torque_nm=[[0.0, 7_000.0], [1.2, 7_000.0], [1.6, 8_000.0]],
-               stiffness_factor=[[0.0, 1.0], [1.0, 1.0], [1.6, 0.96]], mount_phase_rad=-1.0,
-               f_min_hz=55.0, f_max_hz=160.0, f_init_hz=104.5)
+# tuned on the demo (seed 0, 40 teeth, 120 Hz), seeds 1-2 and the tracker's tuning set; these
+# benches (recordings/scenarios/torque_bench_{a,b}.toml) differ in all of it
+BENCH_A, BENCH_B = bench("a"), bench("b")
 
 
 def run_chain(items, rig):
@@ -52,8 +44,10 @@ def simulated(tmp_path_factory, bench, name):
 
 MISSED_B = pytest.mark.xfail(strict=True, reason=(
     "target missed on bench B (95 Hz, 1 % damping, start 10 % high): frequency median error "
-    "1.17 % after 0.5 s (0.998 % during the stiffness fall: met), stiffness 2.35 %, torque 2.2 %; "
-    "the line itself sits 2-3 % low for 0.3-0.8 s of this realisation (docs/torque.md)"))
+    "1.04 % after 0.5 s and 1.02 % during the stiffness fall, stiffness 2.09 %, torque 2.04 %; "
+    "the line itself sits up to 3 % low for 0.2-0.8 s of this realisation, and an ideal reading given "
+    "the noise-free twist and the true frequency misses it too at 0.15-0.3 s of memory "
+    "(docs/torque.md, 'How close to the limit'; tests/test_torque_realisations.py)"))
 
 
 @pytest.fixture(scope="module", params=[BENCH_A, BENCH_B], ids=["A", "B"])
