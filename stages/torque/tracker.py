@@ -24,7 +24,7 @@ flat band around ν (a Butterworth low-pass of cut-off ``band_rel``·ν, of orde
 shifted up to ν), turns by 2π·f·T per sample, so f = arg⟨y·y*₋₁⟩/(2π·T) with ⟨⟩ an
 exponential average over ``frequency_s`` (the power-weighted instantaneous frequency). The band
 is flat where the line is: read off the three resonant filters' sum, the same average leaned
-towards ν whenever ν sat off the line (ν held 3 % off a noise-driven line moved it by 0.25-0.3 %,
+towards ν whenever ν sat off the line (ν held 3 % off a noise-driven line moved it by 0.24-0.29 %,
 the flat band's by 0.15-0.17 %). A noise-driven line is a Lorentzian with wide tails, so what the band weights
 there moves the reading: the vibration EMF follows the torsional velocity (eq. 14), whose
 spectrum leans the line's centroid high, and its integral's leans it low by as much; f is the
