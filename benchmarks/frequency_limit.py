@@ -76,25 +76,26 @@ def realisation(job: tuple[dict, int]) -> tuple[list[float], list[list[float]]]:
     """One realisation: the chain's (f, f in ramp, stiffness, torque) medians, and the ideal's
     (f, f in ramp, stiffness) at each of MEMORIES."""
     scenario, seed = job
+    s = scenario_from_dict(dict(scenario, seed=seed))
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
-        simulate(scenario_from_dict(dict(scenario, seed=seed)), path)
+        simulate(s, path)
         src = McapSource(path, chunk_ms=50)
         rig, items = parse_rig(src.rig_text), list(src)
     truth = collect(i for i in items if i.signal.startswith("/truth/"))
     pipe = Pipeline(build(rig.torque))
     out = [o for i in items if not i.signal.startswith("/truth/") for o in pipe.push(i)]
     d = collect(out + pipe.finish())
-    decim = int(round(2000.0 / OUT_RATE))  # the simulator's truth rate is 2 kHz
+    rate = s.truth_rate_hz
+    decim = int(round(rate / OUT_RATE))
     t = {k.rsplit("/", 1)[-1]: v[::decim][: len(d["/torque/twist"])] for k, v in truth.items()}
     e = {k: d[f"/torque/{k}"] / t[k] - 1.0 for k in ("frequency", "torque")}
     chain = _medians(e["frequency"]) + [float(np.nanmedian(np.abs(e["torque"][AFTER])))]
-    tw, f0 = truth["/truth/twist"], scenario["natural_frequency_hz"]
-    f_true = truth["/truth/frequency"]
+    tw, f0, f_true = truth["/truth/twist"], s.natural_frequency_hz, truth["/truth/frequency"]
     ideal = []
     for memory in MEMORIES:
-        f = 0.5 * (ideal_frequency(tw, 2000.0, f0, memory)
-                   + ideal_frequency(np.gradient(tw) * 2000.0, 2000.0, f0, memory))
+        f = 0.5 * (ideal_frequency(tw, rate, f0, memory)
+                   + ideal_frequency(np.gradient(tw) * rate, rate, f0, memory))
         ideal.append(_medians((f / f_true - 1.0)[::decim]))
     return chain, ideal
 

@@ -139,7 +139,7 @@ def test_reading_of_a_noise_driven_line_hardly_leans_towards_nu(seed):
                               output_rate_hz=1000.0, gain=0.0, search_gain=0.0, reacquire_gain=0.0)
         out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
         means.append(np.mean(out["/tr/frequency"][1000:]))
-    assert (means[1] - means[0]) / 2 < 0.2  # Hz, of 100
+    assert abs(means[1] - means[0]) / 2 < 0.2  # Hz, of 100
 
 
 @pytest.mark.parametrize("seed", [20, 23])

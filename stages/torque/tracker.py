@@ -153,9 +153,9 @@ def tracker_kernel(u, start, step, out_period, st, z, band, dt, f_min, f_max, de
                 z[q, 0] = re
                 z[q, 1] = im
             y = complex(x)
-            for k2 in range(BAND_ORDER):
-                y = bp[k2] * band[B_SECTIONS + k2] + bg[k2] * y
-                band[B_SECTIONS + k2] = y
+            for j in range(BAND_ORDER):  # the reading band's sections in cascade
+                y = bp[j] * band[B_SECTIONS + j] + bg[j] * y
+                band[B_SECTIONS + j] = y
             yx = leak * band[B_INT] + dt * y
             band[B_INT] = yx
             band[B_RV] += ema_freq * (y * band[B_LAST].conjugate() - band[B_RV])
