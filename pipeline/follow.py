@@ -189,19 +189,18 @@ def _end_s(item: Chunk | EventChunk) -> float:
 
 
 def paced(items: Iterable[Chunk | EventChunk], speed: float = 1.0,
-          sleep: Callable[[float], None] = time.sleep) -> Iterator[Chunk | EventChunk]:
+          sleep: Callable[[float], None] = time.sleep,
+          clock: Callable[[], float] = time.monotonic) -> Iterator[Chunk | EventChunk]:
     """Yield ``items`` no faster than ``speed`` × the recording (by each chunk's end time)."""
     t_first = wall0 = None
     for item in items:
         t = _end_s(item)
         if t_first is None:
-            t_first, wall0 = t, time.monotonic()
-        ahead = (t - t_first) / speed - (time.monotonic() - wall0)
+            t_first, wall0 = t, clock()
+        ahead = (t - t_first) / speed - (clock() - wall0)
         if ahead > 0:
             sleep(ahead)
         yield item
-
-
 
 
 def wait_for_data(path: Path, timeout_s: float, poll_s: float = 0.2) -> McapSource:

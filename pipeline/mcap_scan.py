@@ -170,8 +170,12 @@ class McapScan:
             self.report(Problem(kind, offset, detail, t_ns, duration_ns))
 
     def _read(self, pos: int, n: int) -> bytes:
+        """Up to ``n`` bytes at ``pos``; nothing for an offset outside the file (a damaged index
+        or length may point anywhere, even past what the file system can seek to)."""
+        if not 0 <= pos < self.size or n <= 0:
+            return b""
         self.f.seek(pos)
-        return self.f.read(n)
+        return self.f.read(min(n, self.size - pos))
 
     # -- the data section, linearly -------------------------------------------------------
     def linear(self) -> Iterator[Group]:

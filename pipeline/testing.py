@@ -6,6 +6,7 @@ runtime (not our fast codec), so the tests of the source check the contract, not
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
@@ -14,6 +15,7 @@ from mcap.writer import CompressionType, Writer
 
 from .chunk import Chunk, EventChunk
 from .graph import Pipeline
+from .mcap_scan import CHUNK, FOOTER, MAGIC
 from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK, BladePassagesMsg, SampleChunkMsg
 from .stage import Item, Stage
 
@@ -109,7 +111,8 @@ def write_recording(path: str | Path, channels: dict[str, tuple[float, np.ndarra
                     rig_text: str | None = None, message_len: int = 1000, t0_ns: int = 0,
                     interleave: bool = True, passages: dict[str, dict[str, Iterable]] | None = None,
                     compression: CompressionType = CompressionType.ZSTD,
-                    drop: dict[str, set[int]] | None = None, finish: bool = True) -> None:
+                    drop: dict[str, set[int]] | None = None, finish: bool = True,
+                    chunk_size: int = 1024 * 768) -> None:
     """Write a contract recording with the protobuf runtime, as outside bench software would.
 
     ``channels``: topic -> (rate_hz, samples, unit); the samples' dtype picks the field
@@ -117,7 +120,7 @@ def write_recording(path: str | Path, channels: dict[str, tuple[float, np.ndarra
     ``drop`` names message numbers per topic to leave out (gaps).
     """
     f = open(path, "wb")
-    w = Writer(f, compression=compression)
+    w = Writer(f, compression=compression, chunk_size=chunk_size)
     w.start(profile="", library="contract-test-writer")
     sid = w.register_schema(SAMPLE_CHUNK, "protobuf", FILE_DESCRIPTOR_SET)
     msgs = []
@@ -148,3 +151,20 @@ def write_recording(path: str | Path, channels: dict[str, tuple[float, np.ndarra
     if finish:
         w.finish()
     f.close()
+
+
+def records(data: bytes) -> list[tuple[int, int, int]]:
+    """(offset, opcode, length) of an MCAP file's top-level records up to the footer."""
+    pos, out = len(MAGIC), []
+    while pos + 9 <= len(data):
+        op, n = struct.unpack_from("<BQ", data, pos)
+        out.append((pos, op, n))
+        pos += 9 + n
+        if op == FOOTER:
+            break
+    return out
+
+
+def chunk_ranges(data: bytes) -> list[tuple[int, int]]:
+    """(start, end) byte ranges of an MCAP file's chunk records."""
+    return [(p, p + 9 + n) for p, op, n in records(data) if op == CHUNK]

@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
+from pipeline.testing import chunk_ranges as chunks, records  # noqa: F401  (re-exported)
 from pipeline.proto import FILE_DESCRIPTOR_SET, SAMPLE_CHUNK, SampleChunkMsg
 
-CHUNK, DATA_END, FOOTER = 0x06, 0x0F, 0x02
+DATA_END = 0x0F
 
 
 def write(path: Path, channels: dict, *, message_len: int = 500, chunk_size: int = 5000,
@@ -39,23 +40,6 @@ def write(path: Path, channels: dict, *, message_len: int = 500, chunk_size: int
             w.add_message(cid, t, data, t, seq)
         w.finish()
     return path.read_bytes()
-
-
-def records(data: bytes) -> list[tuple[int, int, int]]:
-    """(offset, opcode, length) of the top-level records up to the footer."""
-    pos, out = 8, []
-    while pos + 9 <= len(data):
-        op, n = struct.unpack_from("<BQ", data, pos)
-        out.append((pos, op, n))
-        pos += 9 + n
-        if op == FOOTER:
-            break
-    return out
-
-
-def chunks(data: bytes) -> list[tuple[int, int]]:
-    """(start, end) byte ranges of the chunk records."""
-    return [(p, p + 9 + n) for p, op, n in records(data) if op == CHUNK]
 
 
 def data_end(data: bytes) -> int:

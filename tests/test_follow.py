@@ -21,8 +21,9 @@ T0_NS = 1_700_000_000_000_000_000
 
 
 def bench_logger(path, channels, *, message_len=1000, pause_s=0.004, finish=True, delay_s=0.0,
-                 t0_ns=T0_NS):
-    """Write ``channels`` the way a logger does: time order, small lz4 chunks, flushed as it goes."""
+                 t0_ns=T0_NS, hold=None):
+    """Write ``channels`` the way a logger does: time order, small lz4 chunks, flushed as it goes;
+    with ``hold`` (an Event) the last message waits until it is set."""
     def run():
         time.sleep(delay_s)
         f = open(path, "wb")
@@ -38,7 +39,9 @@ def bench_logger(path, channels, *, message_len=1000, pause_s=0.004, finish=True
                 t = t0_ns + round(k * 1e9 / rate)
                 msgs.append((t, topic, encode_samples(t, rate, unit, x[k:k + step])))
         msgs.sort(key=lambda m: m[0])
-        for t, topic, data in msgs:
+        for k, (t, topic, data) in enumerate(msgs):
+            if hold is not None and k == len(msgs) - 1:
+                hold.wait(60)
             w.add_message(cids[topic], t, data, t)
             f.flush()
             time.sleep(pause_s)
@@ -58,13 +61,15 @@ def chunks_of(src):
 def test_follow_reads_a_growing_file_exactly_as_the_finished_one(tmp_path, t0_ns):
     path = tmp_path / "growing.mcap"
     ch = bench_channels(0.4)
-    writer = bench_logger(path, ch, delay_s=0.2, t0_ns=t0_ns)   # the file does not exist yet
+    first_read = threading.Event()
+    writer = bench_logger(path, ch, delay_s=0.2, t0_ns=t0_ns, hold=first_read)  # no file yet
     src = FollowSource(path, chunk_ms=37, timeout_s=10, poll_s=0.01)
-    t0 = time.monotonic()
-    got = chunks_of(src)
+    got = []
+    for c in src:                                       # the logger cannot finish before this
+        got.append((c.signal, c.start, c.samples.copy()))
+        first_read.set()
     writer.join()
     assert src.finished and not src.timed_out
-    assert time.monotonic() - t0 > 0.3                  # it waited for the writer
     ref = chunks_of(McapSource(path, chunk_ms=37))
     assert [(s, k, len(x)) for s, k, x in got] == [(s, k, len(x)) for s, k, x in ref]
     assert all(np.array_equal(a[2], b[2]) for a, b in zip(got, ref))
@@ -112,14 +117,34 @@ def test_replay_follow_while_the_bench_writes(tmp_path, monkeypatch):
     assert rrd_rows(rrd)["/torque/speed"] == len(b["/torque/speed"].samples)
 
 
-def test_paced_runs_no_faster_than_the_recording():
+class FakeClock:
+    """A wall clock that moves only when slept on (and by ``work_s`` per reading)."""
+
+    def __init__(self, work_s: float = 0.0):
+        self.now, self.work_s, self.slept = 0.0, work_s, []
+
+    def __call__(self) -> float:
+        self.now += self.work_s
+        return self.now
+
+    def sleep(self, s: float) -> None:
+        self.slept.append(s)
+        self.now += s
+
+
+@pytest.mark.parametrize("speed, work_s", [(1.0, 0.0), (1.0, 0.003), (100.0, 0.0), (1.0, 0.05)])
+def test_paced_runs_no_faster_than_the_recording(speed, work_s):
     items = [Chunk("/x", k * 200, 10_000.0, np.zeros(200)) for k in range(11)]   # 11 × 20 ms
-    t0 = time.monotonic()
-    assert len(list(paced(items))) == 11
-    assert time.monotonic() - t0 >= 0.19
-    t0 = time.monotonic()
-    list(paced(items, speed=100.0))
-    assert time.monotonic() - t0 < 0.1
+    clock = FakeClock(work_s)
+    wall = []
+    for item in paced(items, speed=speed, sleep=clock.sleep, clock=clock):
+        wall.append(clock.now)
+        assert clock.now >= (item.stop - 200) / 10_000.0 / speed - 1e-12   # never early
+    assert len(wall) == 11
+    if work_s < 0.02 / speed:       # processing faster than the recording: sleeps make up the rest
+        assert wall[-1] == pytest.approx(0.2 / speed + work_s)
+    else:                           # slower than the recording: never sleeps
+        assert clock.slept == []
 
 
 def test_follow_of_a_finished_file_starting_at_zero(tmp_path):
