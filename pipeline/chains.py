@@ -1,35 +1,84 @@
-"""The chains a rig file describes, as lists of stages.
+"""The chain registry: what each chain reads from a rig and from a recording, and its stages.
 
-Each chain lives in ``stages/`` and exposes ``build(section) -> list[Stage]``; this module only
-maps rig sections to them, so that ``replay``, ``regress`` and the benchmarks share one wiring.
+A chain is a package of ``stages/`` whose ``CHAIN`` is a :class:`ChainSpec`: the rig table it
+lives in, the settings types of that table and its subtables (validated by :mod:`pipeline.rig`),
+the recording channels a section names, and how to build its stages. ``pipeline`` reaches the
+chains only through this registry, so that a new chain needs no edit of ``pipeline/`` beyond a
+line in :data:`CHAIN_PACKAGES`.
 """
 
 from __future__ import annotations
 
+import functools
 import importlib
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
 
 from .errors import UserError
-from .rig import Rig
 from .stage import Stage
 
-TORQUE_CHAIN = "stages.torque.chain"
-CLEARANCE_CHAIN = "stages.clearance.chain"
+#: the packages whose ``CHAIN`` is registered, in the order their tables are documented
+CHAIN_PACKAGES = ("stages.torque", "stages.clearance")
 
 
-def _builder(module: str):
-    try:
-        return importlib.import_module(module).build
-    except ModuleNotFoundError as e:
-        if e.name and module.startswith(e.name):
-            raise UserError(f"this rotorscope has no {module.split('.')[1]} chain ({module})") from None
-        raise
+@dataclass(frozen=True)
+class ChainSpec:
+    """One chain: its rig table, its settings and how a parsed section becomes stages.
+
+    ``settings`` maps a table path relative to ``table`` ("" for the table itself, "tracker" for
+    ``[torque.tracker]``) to the settings types its keys belong to; the first type of "" is the
+    section type (the contract keys, with the parsed settings attached). ``table`` with a dot
+    (``clearance.probe``) is an array of tables: one section, and one chain, per entry.
+    """
+
+    name: str
+    table: str
+    settings: Mapping[str, tuple[type, ...]]
+    build: Callable[[Any], list[Stage]]
+    inputs: Callable[[Any], list[tuple[str, str]]]   # (rig key, channel) the section reads
+    analog: Callable[[Any], list[str]]               # channels that get the sample checks
+    describe: Callable[[Any], str]                   # one line about a section (rotorscope info)
+    check: Callable[[Any], None] | None = None       # rules across tables (SettingsError)
 
 
-def build_stages(rig: Rig) -> list[Stage]:
+@functools.cache
+def registered() -> tuple[ChainSpec, ...]:
+    """Every registered chain."""
+    out = []
+    for name in CHAIN_PACKAGES:
+        try:
+            out.append(importlib.import_module(name).CHAIN)
+        except ModuleNotFoundError as e:
+            if e.name and name.startswith(e.name):
+                raise UserError(f"this rotorscope has no {name.split('.')[-1]} chain ({name})") from None
+            raise
+    return tuple(out)
+
+
+def spec(name: str) -> ChainSpec:
+    return next(s for s in registered() if s.name == name)
+
+
+def build_stages(rig) -> list[Stage]:
     """Every stage of every chain the rig describes."""
     stages: list[Stage] = []
-    if rig.torque is not None:
-        stages += _builder(TORQUE_CHAIN)(rig.torque)
-    for probe in rig.probes:
-        stages += _builder(CLEARANCE_CHAIN)(probe)
+    for s in registered():
+        for section in rig.sections.get(s.name, ()):
+            stages += s.build(section)
     return stages
+
+
+def named_channels(rig) -> list[tuple[str, str]]:
+    """(rig key, channel) of every recording channel the rig's chains read."""
+    return [kc for s in registered() for section in rig.sections.get(s.name, ())
+            for kc in s.inputs(section)]
+
+
+def describe_rig(rig) -> list[str]:
+    """One line per section of the rig (``rotorscope info``)."""
+    return [s.describe(section) for s in registered() for section in rig.sections.get(s.name, ())]
+
+
+def analog_channels(rig) -> set[str]:
+    """The channels that get the sample-quality checks (tachometers, probe codes)."""
+    return {c for s in registered() for section in rig.sections.get(s.name, ()) for c in s.analog(section)}

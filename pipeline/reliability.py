@@ -19,6 +19,7 @@ import sys
 import threading
 from typing import Iterable
 
+from .chains import analog_channels, named_channels
 from .diagnostics import Diagnostic
 from .errors import UserError
 from .mcap_source import McapSource, RecordingError
@@ -103,14 +104,7 @@ def trusted_stages(stages: list[Stage], source: McapSource, problems: Problems) 
 
 def check_rig_topics(rig: Rig, source: McapSource) -> None:
     """Every channel the rig names must be in the recording (a clear error before any work)."""
-    named = []
-    if rig.torque is not None:
-        named += [("torque.tach_gearbox", rig.torque.tach_gearbox),
-                  ("torque.tach_turbine", rig.torque.tach_turbine)]
-    for p in rig.probes:
-        named.append((f"probe {p.name} topic", p.topic))
-        if p.opr_topic:
-            named.append((f"probe {p.name} opr_topic", p.opr_topic))
+    named = named_channels(rig)
     missing = [f"{t} ({key})" for key, t in named if t not in source.available]
     if missing:
         have = ", ".join(sorted(source.available)) or "none"
@@ -125,10 +119,7 @@ def check_rig_topics(rig: Rig, source: McapSource) -> None:
 
 def checked_topics(rig: Rig, source_signals: Iterable[str]) -> list[str]:
     """The recording channels that get the sample-quality checks: tachometers and probe codes."""
-    analog = set()
-    if rig.torque is not None:
-        analog |= {rig.torque.tach_gearbox, rig.torque.tach_turbine}
-    analog |= {p.topic for p in rig.probes}
+    analog = analog_channels(rig)
     return [t for t in source_signals if t in analog]
 
 

@@ -459,7 +459,8 @@ class RerunSink:
 
     def _search_range(self, lo: int, hi: int) -> None:
         """The tracker's search range as two flat lines over the span just sent."""
-        tr = self.rig.torque.tracker
+        from stages.torque.settings import TrackerSettings  # moves to the chain's display
+        tr = self.rig.torque.setting(TrackerSettings)
         ns = np.array([lo, hi], np.int64).view("timedelta64[ns]")
         for name, f in (("f_min", tr.f_min_hz), ("f_max", tr.f_max_hz)):
             entity = f"/torque/tracker/search_range/{name}"

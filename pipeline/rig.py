@@ -1,191 +1,196 @@
-"""The rig file (TOML): parsing and validation per DESIGN.md's contract.
+"""The rig file (TOML): parsing and validation per DESIGN.md's contract, through one validator.
 
-Errors name the key (``RigError: torque.teeth: expected an integer >= 1, got "forty"``). Keys
-beyond the contract are kept in ``extra`` for the stages that want them; the parsed file's raw
-dictionary travels along so that ``calibrate`` can write it back with its new values.
+Every table a chain reads is declared by the chain (:mod:`pipeline.chains`): its contract keys
+(the types below) and the settings of its stages, each a type of :mod:`pipeline.settings`.
+:func:`parse_rig` checks every key of every table against those declarations: an unknown key is
+an error naming the closest valid one, a wrong type or a value out of range an error naming the
+key (``RigError: bench.toml: torque.teeth: expected an integer, got 'forty'``). The parsed
+file's raw dictionary travels along so that ``calibrate`` can write it back with new values.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 import tomli_w
 
+from .settings import REQUIRED, SettingsError, _join, fields, key, parse_table
+
+#: a probe's name becomes part of topic names (/clearance/<name>/...) and file names
+PROBE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+
 
 class RigError(ValueError):
-    """A rig file that does not follow the contract; the message names the key."""
+    """A rig file that does not follow the contract; the message names the file and the key."""
 
 
-@dataclass(frozen=True)
-class TrackerConfig:
-    f_min_hz: float = 50.0
-    f_max_hz: float = 300.0
-    f_init_hz: float | None = None  # None: the middle of the search range
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def f_start_hz(self) -> float:
-        return self.f_init_hz if self.f_init_hz is not None else 0.5 * (self.f_min_hz + self.f_max_hz)
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TorqueRig:
-    tach_gearbox: str
-    tach_turbine: str
-    teeth: int
-    phase_offset_rad: float
-    inertia_turbine: float
-    inertia_propellers: tuple[float, float]
-    gear_ratios: tuple[float, float]
-    tracker: TrackerConfig
-    extra: dict[str, Any] = field(default_factory=dict)
+    """Contract keys of the torque chain (seed 000)."""
+
+    tach_gearbox: str = key(doc="channel of the speed sensor at the gearbox end (α_T1)")
+    tach_turbine: str = key(doc="channel of the speed sensor at the turbine end (α_T2)")
+    teeth: int = key(doc="teeth n of each toothed wheel", ge=2, le=1000)
+    phase_offset_rad: float = key(doc="ψ0: the carriers' phase difference ψ at zero torque",
+                                  unit="rad", ge=-1e4, le=1e4)
+    inertia_turbine: float = key(doc="J_T, the free turbine's moment of inertia", unit="kg*m^2",
+                                 ge=1e-4, le=1e6)
+    inertia_propellers: tuple[float, ...] = key(doc="J_B1, J_B2 of the two propellers",
+                                                unit="kg*m^2", length=2, ge=1e-4, le=1e8)
+    gear_ratios: tuple[float, ...] = key(doc="i1, i2 of the differential gearbox", length=2,
+                                         ge=1e-3, le=1e3)
+    settings: Mapping[type, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    def check(self) -> None:
+        if self.tach_gearbox == self.tach_turbine:
+            raise SettingsError("tach_turbine", "is the same channel as tach_gearbox")
+
+    def setting(self, cls: type):
+        """The chain's settings of type ``cls`` (its defaults when the rig gives none)."""
+        return self.settings[cls]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Calibration:
+    """Calibration curves of a probe at nominal temperature (seed 001), same geometry."""
+
+    clearance_mm: tuple[float, ...] = key(doc="clearances of the calibration points", unit="mm",
+                                          min_length=2, increasing=True, ge=0.0, le=100.0)
+    code_blade: tuple[float, ...] = key(doc="C_I, the blade extreme at each clearance",
+                                        unit="code", min_length=2, ge=-1e12, le=1e12)
+    code_gap: tuple[float, ...] = key(doc="C_II, the gap extreme at each clearance",
+                                      unit="code", min_length=2, ge=-1e12, le=1e12)
+
+    def check(self) -> None:
+        n = len(self.clearance_mm)
+        for name in ("code_blade", "code_gap"):
+            if len(getattr(self, name)) != n:
+                raise SettingsError(name, f"{len(getattr(self, name))} values for {n} clearances")
+        d = np.diff(np.subtract(self.code_gap, self.code_blade))
+        if not (np.all(d > 0) or np.all(d < 0)):
+            raise SettingsError("code_gap", "code_gap - code_blade is not monotone in clearance_mm")
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(clearance_mm, code_blade, code_gap) as float64 arrays."""
+        return (np.asarray(self.clearance_mm, float), np.asarray(self.code_blade, float),
+                np.asarray(self.code_gap, float))
+
+
+@dataclass(frozen=True, kw_only=True)
+class ProbeRig:
+    """Contract keys of one eddy-current probe's clearance chain (seed 001)."""
+
+    name: str = key(doc="the probe's name: results go to /clearance/<name>/... "
+                        "(letters, digits, _ . -)")
+    topic: str = key(doc="channel of the probe's digital code")
+    blades: int = key(doc="blades N on the rotor", ge=2, le=1000)
+    opr_topic: str | None = key(None, doc="channel of the once-per-revolution TTL pulse",
+                                default_doc="none: blades numbered from the first seen")
+    circuit_gain_codes: float = key(doc="K = K_M·K_C·E of the measuring circuit (eq. 5)",
+                                    unit="code", gt=0.0, le=1e12)
+    ld_over_l0: float = key(doc="d = L_d*/L0 of the measuring circuit (eq. 5)", ge=0.0, lt=1.0)
+    settings: Mapping[type, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    def check(self) -> None:
+        if not PROBE_NAME.fullmatch(self.name):
+            raise SettingsError("name", f"{self.name!r} is not a plain name (letters, digits, "
+                                "_ . -; it becomes part of topic and file names)")
+        if self.opr_topic == self.topic:
+            raise SettingsError("opr_topic", "is the same channel as topic")
 
     @property
-    def k_j(self) -> float:
-        """k_J = 1/J_T + i1²/J_B1 + i2²/J_B2 (seed 000, eq. 22)."""
-        (j1, j2), (i1, i2) = self.inertia_propellers, self.gear_ratios
-        return 1.0 / self.inertia_turbine + i1 * i1 / j1 + i2 * i2 / j2
+    def calibration(self) -> Calibration | None:
+        return self.settings.get(Calibration)
 
-
-@dataclass(frozen=True)
-class Calibration:
-    clearance_mm: np.ndarray
-    code_blade: np.ndarray
-    code_gap: np.ndarray
-
-
-@dataclass(frozen=True)
-class ProbeRig:
-    name: str
-    topic: str
-    blades: int
-    circuit_gain_codes: float
-    ld_over_l0: float
-    opr_topic: str | None = None
-    calibration: Calibration | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
+    def setting(self, cls: type):
+        """The chain's settings of type ``cls`` (its defaults when the rig gives none)."""
+        return self.settings[cls]
 
 
 @dataclass(frozen=True)
 class Rig:
-    torque: TorqueRig | None
-    probes: tuple[ProbeRig, ...]
+    """A parsed, validated rig: the sections of each chain, the raw tables and the text."""
+
+    sections: Mapping[str, tuple[Any, ...]]   # chain name -> its parsed root sections
     raw: dict[str, Any]
     text: str
+
+    @property
+    def torque(self) -> TorqueRig | None:
+        s = self.sections.get("torque", ())
+        return s[0] if s else None
+
+    @property
+    def probes(self) -> tuple[ProbeRig, ...]:
+        return tuple(self.sections.get("clearance", ()))
 
     def dumps(self) -> str:
         return dump_rig(self.raw)
 
 
-def _get(table: dict, key: str, where: str, kind: str, *, required: bool = True, default=None):
-    path = f"{where}.{key}" if where else key
-    if key not in table:
-        if required:
-            raise RigError(f"{path}: missing")
-        return default
-    v = table[key]
-    if kind == "str":
-        if not isinstance(v, str) or not v:
-            raise RigError(f"{path}: expected a non-empty string, got {v!r}")
-        return v
-    if kind == "int":
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise RigError(f"{path}: expected an integer >= 1, got {v!r}")
-        return v
-    if kind in ("float", "positive"):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-            raise RigError(f"{path}: expected a number, got {v!r}")
-        if kind == "positive" and v <= 0:
-            raise RigError(f"{path}: expected a positive number, got {v!r}")
-        return float(v)
-    if kind.startswith("list"):
-        if not isinstance(v, list) or not all(
-                isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-            raise RigError(f"{path}: expected a list of numbers, got {v!r}")
-        if kind == "list2":
-            if len(v) != 2 or not all(x > 0 for x in v):
-                raise RigError(f"{path}: expected two positive numbers, got {v!r}")
-            return (float(v[0]), float(v[1]))
-        return np.asarray(v, dtype=np.float64)
-    if kind == "table":
-        if not isinstance(v, dict):
-            raise RigError(f"{path}: expected a table, got {v!r}")
-        return v
-    raise AssertionError(kind)
+def _parse_section(spec, table: Any, where: str):
+    """One chain section: its root table's types, then each declared subtable's."""
+    if not isinstance(table, dict):
+        raise SettingsError(where, "expected a table")
+    subs = {t: classes for t, classes in spec.settings.items() if t}
+    root, *rest = parse_table(table, where, spec.settings[""], subtables=subs)
+    settings = {type(s): s for s in rest}
+    for name, classes in subs.items():
+        sub = table.get(name, {})
+        if not isinstance(sub, dict):
+            raise SettingsError(f"{where}.{name}", "expected a table")
+        if name not in table and any(f.default is REQUIRED for c in classes for f, _, _ in fields(c)):
+            continue   # an optional subtable with required keys (a calibration) is absent
+        settings.update({type(s): s for s in parse_table(sub, f"{where}.{name}", classes)})
+    section = dataclasses.replace(root, settings=settings)
+    if spec.check is not None:
+        try:
+            spec.check(section)
+        except SettingsError as e:
+            raise SettingsError(f"{where}.{e.path}", e.message) from None
+    return section
 
 
-def _parse_tracker(t: dict) -> TrackerConfig:
-    w = "torque.tracker"
-    known = {"f_min_hz", "f_max_hz", "f_init_hz"}
-    f_min = _get(t, "f_min_hz", w, "positive", required=False, default=TrackerConfig.f_min_hz)
-    f_max = _get(t, "f_max_hz", w, "positive", required=False, default=TrackerConfig.f_max_hz)
-    f_init = _get(t, "f_init_hz", w, "positive", required=False)
-    if f_min >= f_max:
-        raise RigError(f"{w}.f_max_hz: must exceed f_min_hz ({f_max} <= {f_min})")
-    if f_init is not None and not f_min <= f_init <= f_max:
-        raise RigError(f"{w}.f_init_hz: {f_init} lies outside [{f_min}, {f_max}]")
-    return TrackerConfig(f_min, f_max, f_init, {k: v for k, v in t.items() if k not in known})
+def _sections(raw: dict[str, Any]) -> dict[str, tuple[Any, ...]]:
+    from .chains import registered
 
-
-def _parse_torque(t: dict) -> TorqueRig:
-    w = "torque"
-    known = {"tach_gearbox", "tach_turbine", "teeth", "phase_offset_rad", "inertia_turbine",
-             "inertia_propellers", "gear_ratios", "tracker"}
-    tracker = _parse_tracker(_get(t, "tracker", w, "table", required=False, default={}))
-    return TorqueRig(
-        tach_gearbox=_get(t, "tach_gearbox", w, "str"),
-        tach_turbine=_get(t, "tach_turbine", w, "str"),
-        teeth=_get(t, "teeth", w, "int"),
-        phase_offset_rad=_get(t, "phase_offset_rad", w, "float"),
-        inertia_turbine=_get(t, "inertia_turbine", w, "positive"),
-        inertia_propellers=_get(t, "inertia_propellers", w, "list2"),
-        gear_ratios=_get(t, "gear_ratios", w, "list2"),
-        tracker=tracker,
-        extra={k: v for k, v in t.items() if k not in known},
-    )
-
-
-def _parse_calibration(c: dict, w: str) -> Calibration:
-    x = _get(c, "clearance_mm", w, "list")
-    cb = _get(c, "code_blade", w, "list")
-    cg = _get(c, "code_gap", w, "list")
-    if len(x) < 2:
-        raise RigError(f"{w}.clearance_mm: needs at least two points, got {len(x)}")
-    for name, arr in (("code_blade", cb), ("code_gap", cg)):
-        if len(arr) != len(x):
-            raise RigError(f"{w}.{name}: {len(arr)} values for {len(x)} clearances")
-    if not np.all(np.diff(x) > 0):
-        raise RigError(f"{w}.clearance_mm: must increase strictly")
-    d = np.diff(cg - cb)
-    if not (np.all(d > 0) or np.all(d < 0)):
-        raise RigError(f"{w}: code_gap - code_blade is not monotone in clearance_mm")
-    return Calibration(x, cb, cg)
-
-
-def _parse_probe(p: Any, k: int) -> ProbeRig:
-    w = f"clearance.probe[{k}]"
-    if not isinstance(p, dict):
-        raise RigError(f"{w}: expected a table")
-    known = {"name", "topic", "blades", "opr_topic", "circuit_gain_codes", "ld_over_l0",
-             "calibration"}
-    d = _get(p, "ld_over_l0", w, "float")
-    if not 0 <= d < 1:
-        raise RigError(f"{w}.ld_over_l0: expected 0 <= d < 1, got {d}")
-    cal = _get(p, "calibration", w, "table", required=False)
-    return ProbeRig(
-        name=_get(p, "name", w, "str"),
-        topic=_get(p, "topic", w, "str"),
-        blades=_get(p, "blades", w, "int"),
-        circuit_gain_codes=_get(p, "circuit_gain_codes", w, "positive"),
-        ld_over_l0=d,
-        opr_topic=_get(p, "opr_topic", w, "str", required=False),
-        calibration=None if cal is None else _parse_calibration(cal, f"{w}.calibration"),
-        extra={k2: v for k2, v in p.items() if k2 not in known},
-    )
+    specs = registered()
+    tops = {s.table.split(".")[0] for s in specs}
+    for k in raw:
+        if k not in tops:
+            close = difflib.get_close_matches(k, tops, n=1, cutoff=0.6)
+            hint = f"did you mean [{close[0]}]?" if close else f"valid tables: {', '.join(sorted(tops))}"
+            raise SettingsError(_join("", k), f"unknown table ({hint})")
+    out: dict[str, tuple[Any, ...]] = {}
+    for spec in specs:
+        top, _, child = spec.table.partition(".")
+        if top not in raw:
+            continue
+        container = raw[top]
+        if not isinstance(container, dict):
+            raise SettingsError(top, "expected a table")
+        if not child:
+            out[spec.name] = (_parse_section(spec, container, top),)
+            continue
+        for k in container:
+            if k != child:
+                raise SettingsError(_join(top, k), f"unknown key (valid: {child})")
+        entries = container.get(child, [])
+        if not isinstance(entries, list):
+            raise SettingsError(spec.table, f"expected an array of tables ([[{spec.table}]])")
+        out[spec.name] = tuple(_parse_section(spec, t, f"{spec.table}[{k}]")
+                               for k, t in enumerate(entries))
+        names = [s.name for s in out[spec.name]]
+        if len(set(names)) != len(names):
+            raise SettingsError(spec.table, f"duplicated names {names}")
+    return out
 
 
 def parse_rig(text: str, source: str = "rig.toml") -> Rig:
@@ -194,25 +199,15 @@ def parse_rig(text: str, source: str = "rig.toml") -> Rig:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise RigError(f"{source}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise RigError(f"{source}: not a rig file: its tables or arrays nest too deeply") from None
     try:
-        torque = None
-        if "torque" in raw:
-            torque = _parse_torque(_get(raw, "torque", "", "table"))
-        probes: tuple[ProbeRig, ...] = ()
-        if "clearance" in raw:
-            cl = _get(raw, "clearance", "", "table")
-            plist = cl.get("probe", [])
-            if not isinstance(plist, list):
-                raise RigError("clearance.probe: expected an array of tables ([[clearance.probe]])")
-            probes = tuple(_parse_probe(p, k) for k, p in enumerate(plist))
-            names = [p.name for p in probes]
-            if len(set(names)) != len(names):
-                raise RigError(f"clearance.probe: duplicated probe names {names}")
-        if torque is None and not probes:
-            raise RigError("describes no chain: needs a [torque] table or [[clearance.probe]]")
-    except RigError as e:
+        sections = _sections(raw)
+    except SettingsError as e:
         raise RigError(f"{source}: {e}") from None
-    return Rig(torque, probes, raw, text)
+    if not any(sections.values()):
+        raise RigError(f"{source}: describes no chain: needs a [torque] table or [[clearance.probe]]")
+    return Rig(sections, raw, text)
 
 
 def load_rig(path: str | Path) -> Rig:

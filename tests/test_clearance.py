@@ -21,6 +21,7 @@ from stages.clearance.detect import PassageDetector
 from stages.clearance.estimate import ClearanceEstimator
 from stages.clearance.numbering import BladeNumbering
 from stages.clearance.plain import plain_clearance
+from stages.clearance.settings import DetectSettings
 
 ROTORS = {seed: kw for seed, kw in held_out_rotors().items() if seed <= 305}  # blade passing 3.6-20 kHz, 0.5-2 MHz
 
@@ -249,7 +250,7 @@ def test_calibrate_command_measures_the_model_curves(tmp_path):
     err_um = 1000 * (dq(cal.code_gap, cal.code_blade) - m) / np.interp(cal.clearance_mm, y, slope)
     assert len(cal.clearance_mm) >= 25
     assert np.max(np.abs(err_um)) < 3.0
-    assert abs(probe.extra["dip_shape_exponent"] - 0.7) < 0.1  # the model: 0.69 (tails widen it)
+    assert abs(probe.setting(DetectSettings).dip_shape_exponent - 0.7) < 0.1  # the model: 0.69 (tails widen it)
 
 
 def test_calibrate_rejects_a_bench_recording(tmp_path):

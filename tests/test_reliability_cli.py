@@ -65,7 +65,7 @@ CASES = {
     "wrong schema": (other_schema, [], "has schema 'std_msgs/String', expected rotorscope.SampleChunk"),
     "rig key missing": (None, ["--rig", RIG.replace("teeth = 40\n", "")], "torque.teeth: missing"),
     "rig key ill-typed": (None, ["--rig", RIG.replace("teeth = 40", 'teeth = "forty"')],
-                          "torque.teeth: expected an integer >= 1, got 'forty'"),
+                          "torque.teeth: expected an integer ≥ 2, ≤ 1000, got 'forty'"),
     "rig not TOML": (None, ["--rig", "[torque\nteeth = "], "not valid TOML"),
     "topic the recording lacks": (None, ["--rig", RIG.replace("/tach2/raw", "/tach9/raw")],
                                   "no channel /tach9/raw (torque.tach_turbine)"),

@@ -12,7 +12,7 @@ from pipeline.sim.eddy_sensor import invert_code
 def offline_clearance(sim, use_q: bool):
     """A plain offline method on the raw codes: extremes around the truth passages -> clearance."""
     (probe,) = parse_rig(sim.rig_text).probes
-    cal, d, k = probe.calibration, probe.ld_over_l0, probe.circuit_gain_codes
+    (cal_mm, cal_blade, cal_gap), d, k = probe.calibration.arrays(), probe.ld_over_l0, probe.circuit_gain_codes
     idx = sim.truth["index"]
     c = sim.code.astype(float)
     blade = np.array([c[i - 2:i + 3].min() for i in idx[1:-1]])
@@ -20,8 +20,8 @@ def offline_clearance(sim, use_q: bool):
     gap = 0.5 * (gaps[:-1] + gaps[1:])
     f = (lambda x: invert_code(x, d, k)) if use_q else (lambda x: x)
     meas = f(gap) - f(blade)
-    curve = f(cal.code_gap) - f(cal.code_blade)
-    y = np.interp(meas, curve[::-1], cal.clearance_mm[::-1])
+    curve = f(cal_gap) - f(cal_blade)
+    y = np.interp(meas, curve[::-1], cal_mm[::-1])
     return y - sim.truth["clearance_mm"][1:-1]
 
 

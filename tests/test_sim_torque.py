@@ -12,6 +12,8 @@ from pipeline.graph import collect
 from pipeline.mcap_source import McapSource
 from pipeline.rig import parse_rig
 from pipeline.sim.torque import load_scenario, scenario_from_dict, simulate
+from stages.torque.model import rig_inertia_factor
+from stages.torque.settings import TrackerSettings
 
 REPO = Path(__file__).resolve().parents[1]
 # a bench unlike the demo's: other seed, teeth, speed, mode, sample rate
@@ -39,7 +41,7 @@ def test_magnitudes_within_design_ranges(recording):
     assert 6_000 < rpm.min() and rpm.max() < 15_000
     assert 3_000 < s.teeth * rpm.min() / 60 and s.teeth * rpm.max() / 60 < 15_000
     assert d["/tach1/raw"].dtype == np.float32 and d["/tach2/raw"].dtype == np.float32
-    assert rig.torque.teeth == s.teeth and rig.torque.tracker.f_max_hz == 300.0
+    assert rig.torque.teeth == s.teeth and rig.torque.setting(TrackerSettings).f_max_hz == 300.0
 
 
 def test_truth_relations(recording):
@@ -47,7 +49,7 @@ def test_truth_relations(recording):
     _, rig, d = recording
     assert np.allclose(d["/truth/torque"], d["/truth/stiffness"] * d["/truth/twist"], rtol=1e-12)
     w = 2 * math.pi * d["/truth/frequency"]
-    assert np.allclose(w ** 2, d["/truth/stiffness"] * rig.torque.k_j, rtol=1e-12)
+    assert np.allclose(w ** 2, d["/truth/stiffness"] * rig_inertia_factor(rig.torque), rtol=1e-12)
 
 
 def _carrier_phase(u, fs, f_lo, f_hi):

@@ -7,6 +7,7 @@ from pipeline.cli import main
 from pipeline.graph import collect
 from pipeline.mcap_source import McapSource
 from pipeline.rig import dump_rig, load_rig
+from stages.torque.settings import PhaseSettings, TrackerSettings
 
 SCENARIO = """seed = 57
 duration_s = 1.6
@@ -69,7 +70,7 @@ def test_calibrate_psi0_from_zero_torque_then_twist_is_right(tmp_path):
                  "--out", str(rig_out)]) == 0
     rig = load_rig(rig_out)
     assert rig.torque.phase_offset_rad == pytest.approx(1.3, abs=2e-3)
-    assert rig.torque.tracker.f_max_hz == 300.0  # the rest of the rig kept
+    assert rig.torque.setting(TrackerSettings).f_max_hz == 300.0  # the rest of the rig kept
     loaded = tmp_path / "loaded.toml"
     loaded.write_text(SCENARIO.replace("duration_s = 1.6", "duration_s = 0.8") + "rig_phase_offset_rad = 0.0\n")
     rec2, res = tmp_path / "loaded.mcap", tmp_path / "res.mcap"
@@ -106,7 +107,7 @@ def test_tooth_table_resolves_twist_within_a_revolution(tmp_path):
     assert main(["simulate", "torque", "--scenario", str(zero), "--out", str(rz)]) == 0
     assert main(["simulate", "torque", "--scenario", str(loaded), "--out", str(rl)]) == 0
     assert main(["calibrate", "torque", str(rz), "--start", "0.05", "--end", "0.6", "--out", str(rig)]) == 0
-    assert len(load_rig(rig).torque.extra["tooth_errors_turbine_rad"]) == 44
+    assert len(load_rig(rig).torque.setting(PhaseSettings).tooth_errors_turbine_rad) == 44
     assert main(["replay", str(rl), "--rig", str(rig), "--out", str(res), "--quiet"]) == 0
     truth = collect(McapSource(rl))["/truth/twist"][::2]
 

@@ -13,6 +13,7 @@ from stages.torque.chain import build
 from stages.torque.combine import StiffnessTorque
 from stages.torque.phase import PhaseDifference
 from stages.torque.separate import Separate
+from stages.torque.model import rig_inertia_factor
 from stages.torque.tracker import FrequencyTracker
 
 
@@ -60,7 +61,7 @@ def test_each_stage_alone_is_chunk_invariant(short):
     cols = {"/tw": rng.normal(0.017, 1e-4, n), "/fl": rng.integers(0, 2, n).astype(np.int32) * 32,
             "/nug": rng.normal(140, 1, n), "/lg": rng.integers(0, 2, n).astype(np.int32),
             "/nut": rng.normal(140, 1, n), "/lt": rng.integers(0, 2, n).astype(np.int32)}
-    comb = lambda: [StiffnessTorque(*cols, k_j=rig.torque.k_j, amplitude_ratio=0.75)]
+    comb = lambda: [StiffnessTorque(*cols, k_j=rig_inertia_factor(rig.torque), amplitude_ratio=0.75)]
     assert_chunk_invariant(comb, {k: Chunk(k, 0, 1000.0, v, "") for k, v in cols.items()}, trials=2)
 
 

@@ -76,7 +76,7 @@ def run(args) -> int:
     rig = recording_rig(McapSource(args.recording), args.rig)
     if rig.torque is None:
         raise UserError("the rig has no [torque] table")
-    from stages.torque.chain import TABLE_KEYS
+    TABLE_KEYS = ("tooth_errors_gearbox_rad", "tooth_errors_turbine_rad")
 
     psi0, tables, n = measure(args.recording, rig, args.start, args.end)
     raw = dict(rig.raw)

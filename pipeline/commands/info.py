@@ -18,6 +18,7 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     from ..errors import UserError
     from ..mcap_source import describe
+    from ..chains import describe_rig
     from ..rig import RigError, parse_rig
 
     if not args.recording.exists():
@@ -46,14 +47,8 @@ def run(args) -> int:
     if d["rig_text"] is not None:
         try:
             rig = parse_rig(d["rig_text"], "rig.toml")
-            if rig.torque:
-                t = rig.torque
-                print(f"  rig torque: {t.tach_gearbox} + {t.tach_turbine}, {t.teeth} teeth, "
-                      f"psi0 {t.phase_offset_rad:.4f} rad, k_J {t.k_j:.4g} 1/(kg m^2)")
-            for p in rig.probes:
-                cal = "calibrated" if p.calibration is not None else "no calibration"
-                print(f"  rig probe {p.name}: {p.topic}, {p.blades} blades, K {p.circuit_gain_codes:g}, "
-                      f"d {p.ld_over_l0:g}, {cal}" + (f", once-per-rev {p.opr_topic}" if p.opr_topic else ""))
+            for line in describe_rig(rig):
+                print(f"  rig {line}")
         except RigError as e:
             print(f"  rig: invalid: {e}")
     else:

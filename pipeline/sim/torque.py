@@ -21,6 +21,7 @@ from pipeline.chunk import Chunk
 from pipeline.errors import UserError
 from pipeline.mcap_sink import McapSink
 from pipeline.rig import dump_rig
+from stages.torque.model import inertia_factor, stiffness  # the forward forms (eq. 22)
 
 from .torque_physics import _derivs, first_order_lowpass, integrate, sensor_signal
 
@@ -68,13 +69,12 @@ class TorqueScenario:
     @property
     def k_j(self) -> float:
         """k_J = 1/J_T + Σ i_k²/J_Bk (eq. 22)."""
-        (j1, j2), (i1, i2) = self.inertia_propellers, self.gear_ratios
-        return 1.0 / self.inertia_turbine + i1 * i1 / j1 + i2 * i2 / j2
+        return inertia_factor(self.inertia_turbine, self.inertia_propellers, self.gear_ratios)
 
     @property
     def stiffness0(self) -> float:
         """c0 from the natural frequency: ω̃² = c·k_J (eq. 22)."""
-        return (2 * math.pi * self.natural_frequency_hz) ** 2 / self.k_j
+        return stiffness(self.natural_frequency_hz, self.k_j)
 
     def rig_dict(self) -> dict:
         psi0 = self.mount_phase_rad if self.rig_phase_offset_rad is None else self.rig_phase_offset_rad

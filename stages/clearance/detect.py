@@ -8,7 +8,7 @@ from pipeline import Chunk, EventChunk, Stage
 from pipeline.rig import ProbeRig
 
 from . import kernels as K
-from .params import probe_param
+from .settings import DetectSettings
 
 BASELINE_RATE_HZ = 10_000.0
 RING = 1 << 14
@@ -28,9 +28,11 @@ class PassageDetector(Stage):
         p = f"/clearance/{probe.name}"
         self.inputs = (probe.topic,) + ((probe.opr_topic,) if probe.opr_topic else ())
         self.outputs = (f"{p}/blade_extremes", f"{p}/gap_extremes", f"{p}/baseline", f"{p}/threshold")
-        self.prm = np.array([probe_param(probe, k) for k in (
-            "detect_enter", "detect_exit", "detect_min_dip_codes", "fit_blade_fraction", "fit_gap_fraction", "opr_high_v", "opr_low_v", "dip_shape_exponent")])
-        self.shape = K.shape_table(probe_param(probe, "dip_shape_exponent"))
+        s = probe.setting(DetectSettings)
+        self.prm = np.array([s.detect_enter, s.detect_exit, s.min_dip_codes(probe.circuit_gain_codes),
+                             s.fit_blade_fraction, s.fit_gap_fraction, s.opr_high_v, s.opr_low_v,
+                             s.dip_shape_exponent])
+        self.shape = K.shape_table(s.dip_shape_exponent)
         self.fs, self.ist = K.new_detector_state()
         self.ring = np.zeros(RING)
         self.decim = 0

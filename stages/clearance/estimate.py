@@ -9,7 +9,7 @@ from pipeline import Chunk, EventChunk, Stage
 from pipeline.rig import ProbeRig, RigError
 
 from . import kernels as K
-from .params import probe_param
+from .settings import EstimateSettings
 
 TEMPERATURE_RATE_HZ = 1000.0
 
@@ -20,16 +20,16 @@ def calibration_inverse(probe: ProbeRig):
     q = a - l per code (:func:`kernels.invert_circuit`); the calibration is at nominal
     temperature, so its Δq is the same function of clearance at any ``a``.
     """
-    cal = probe.calibration
+    clearance_mm, code_blade, code_gap = probe.calibration.arrays()
     d, k = probe.ld_over_l0, probe.circuit_gain_codes
-    qi = np.array([K.invert_circuit(c, d, k) for c in cal.code_blade])
-    qii = np.array([K.invert_circuit(c, d, k) for c in cal.code_gap])
+    qi = np.array([K.invert_circuit(c, d, k) for c in code_blade])
+    qii = np.array([K.invert_circuit(c, d, k) for c in code_gap])
     dq = qii - qi
     order = np.argsort(dq)
     if not np.all(np.diff(dq[order]) > 0) or not (np.all(np.diff(dq) < 0) or np.all(np.diff(dq) > 0)):
         raise RigError(f"clearance.probe {probe.name}: calibration: q_II - q_I is not monotone in clearance")
-    p = PchipInterpolator(dq[order], cal.clearance_mm[order])
-    return np.ascontiguousarray(p.x), np.ascontiguousarray(p.c), cal.clearance_mm, -qii
+    p = PchipInterpolator(dq[order], clearance_mm[order])
+    return np.ascontiguousarray(p.x), np.ascontiguousarray(p.c), clearance_mm, -qii
 
 
 class ClearanceEstimator(Stage):
@@ -46,7 +46,7 @@ class ClearanceEstimator(Stage):
         self.d, self.k = probe.ld_over_l0, probe.circuit_gain_codes
         self.blades = probe.blades
         self.cal = calibration_inverse(probe) if probe.calibration is not None else None
-        self.revs = max(1, int(probe_param(probe, "summary_revolutions")))
+        self.revs = probe.setting(EstimateSettings).summary_revolutions
         self.win = np.array([-1.0, 0.0, 0.0])
         self.acc = np.zeros((self.blades, 3))
         self.blk = np.array([-1, 0], dtype=np.int64)

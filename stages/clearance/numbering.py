@@ -8,7 +8,7 @@ from pipeline import EventChunk, Stage
 from pipeline.rig import ProbeRig
 
 from . import kernels as K
-from .params import probe_param
+from .settings import NumberingSettings
 
 
 class BladeNumbering(Stage):
@@ -24,7 +24,7 @@ class BladeNumbering(Stage):
         self.inputs, self.outputs = (f"{p}/blade_extremes",), (f"{p}/delta_code",)
         self.blades = probe.blades
         self.use_opr = probe.opr_topic is not None
-        self.offset = probe_param(probe, "opr_blade0_pitches")
+        self.offset = probe.setting(NumberingSettings).opr_blade0_pitches
         self.state = K.new_numbering_state()
 
     def process(self, ev: EventChunk) -> list:

@@ -29,10 +29,10 @@ def plain_clearance(code: np.ndarray, index: np.ndarray, probe: ProbeRig, half: 
     gaps = np.maximum.reduceat(x, index)[:-1] if len(index) > 1 else np.empty(0)
     gap = np.full(len(index), np.nan)
     gap[1:-1] = 0.5 * (gaps[:-1] + gaps[1:])
-    cal = probe.calibration
+    cal_mm, cal_blade, cal_gap = probe.calibration.arrays()
     f = (lambda c: invert_code(c, probe.ld_over_l0, probe.circuit_gain_codes)) if invert else (lambda c: c)
     dc = f(gap) - f(blade)
-    curve = f(cal.code_gap) - f(cal.code_blade)
+    curve = f(cal_gap) - f(cal_blade)
     order = np.argsort(curve)
-    y = np.interp(dc, curve[order], cal.clearance_mm[order], left=np.nan, right=np.nan)
+    y = np.interp(dc, curve[order], cal_mm[order], left=np.nan, right=np.nan)
     return y

@@ -64,10 +64,10 @@ def accuracy(duration_s: float = 0.25):
                                sim.truth, s.blades)
         raw_q = score_passages(dict(res, clearance_mm=plain_clearance(sim.code, res["index"], probe, invert=True)),
                                sim.truth, s.blades)
-        cal = probe.calibration
-        curve = cal.code_gap - cal.code_blade
+        cal_mm, cal_blade, cal_gap = probe.calibration.arrays()
+        curve = cal_gap - cal_blade
         order = np.argsort(curve)
-        fit_dc = np.interp(res["delta_code"], curve[order], cal.clearance_mm[order], left=np.nan, right=np.nan)
+        fit_dc = np.interp(res["delta_code"], curve[order], cal_mm[order], left=np.nan, right=np.nan)
         fit_dc = score_passages(dict(res, clearance_mm=fit_dc), sim.truth, s.blades)
         rows.append((seed, s, ours, plain, raw_q, fit_dc))
         kept[seed] = (sim, out, res, ours, plain)

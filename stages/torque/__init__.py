@@ -1,1 +1,33 @@
 """The torque chain of seed 000: separate, phase-difference, track ω̃, stiffness and torque."""
+
+from pipeline.chains import ChainSpec
+from pipeline.rig import TorqueRig
+from pipeline.settings import SettingsError
+
+from .model import rig_inertia_factor
+from .settings import PhaseSettings, SeparateSettings, TorqueOutput, TrackerSettings
+
+
+def _build(section):
+    from .chain import build
+    return build(section)
+
+
+def _check(section: TorqueRig) -> None:
+    ph = section.setting(PhaseSettings)
+    for name in ("tooth_errors_gearbox_rad", "tooth_errors_turbine_rad"):
+        table = getattr(ph, name)
+        if table is not None and len(table) != section.teeth:
+            raise SettingsError(name, f"expected {section.teeth} values (one per tooth), got {len(table)}")
+
+
+CHAIN = ChainSpec(
+    name="torque", table="torque",
+    settings={"": (TorqueRig, TorqueOutput, SeparateSettings, PhaseSettings),
+              "tracker": (TrackerSettings,)},
+    build=_build,
+    inputs=lambda r: [("torque.tach_gearbox", r.tach_gearbox), ("torque.tach_turbine", r.tach_turbine)],
+    analog=lambda r: [r.tach_gearbox, r.tach_turbine],
+    describe=lambda t: (f"torque: {t.tach_gearbox} + {t.tach_turbine}, {t.teeth} teeth, psi0 "
+                        f"{t.phase_offset_rad:.4f} rad, k_J {rig_inertia_factor(t):.4g} 1/(kg m^2)"),
+    check=_check)

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from pipeline import Chunk, Stage
 
 from . import flags as F
+from .model import stiffness
 
 
 class StiffnessTorque(Stage):
@@ -38,7 +37,7 @@ class StiffnessTorque(Stage):
         with np.errstate(invalid="ignore", divide="ignore"):
             f = np.where(locked, (wg * np.nan_to_num(f_g.samples) + wt * np.nan_to_num(f_t.samples)) / wsum,
                          np.nan)
-        c = (2 * math.pi * f) ** 2 / self.k_j
+        c = stiffness(f, self.k_j)
         valid = pflags.samples | np.where(locked, 0, F.NOT_LOCKED).astype(np.int32)
         return [twist.derive(f, signal=self.outputs[0], unit="Hz"),
                 twist.derive(c, signal=self.outputs[1], unit="N*m/rad"),

@@ -1,0 +1,51 @@
+"""Settings of the clearance chain's stages: the keys of ``[[clearance.probe]]`` beyond the
+contract (see docs/rig.md, generated from these types)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pipeline.settings import SettingsError, key
+
+
+@dataclass(frozen=True, kw_only=True)
+class DetectSettings:
+    """Blade passage detection and the fits of the blade and gap extremes."""
+
+    detect_enter: float = key(0.5, "a blade starts this fraction of the mean dip depth below the gap's maximum",
+                              gt=0.0, lt=1.0)
+    detect_exit: float = key(0.6, "a blade ends this fraction of the way back from its minimum to the gap's maximum",
+                             gt=0.0, lt=1.0)
+    detect_min_dip_codes: float | None = key(None, "the code span that arms the detection", "code",
+                                             gt=0.0, le=1e12, default_doc="1e-4·circuit_gain_codes")
+    fit_blade_fraction: float = key(0.1, "half-width of the blade extreme's fit, fraction of the blade's width",
+                                    gt=0.0, le=1.0)
+    fit_gap_fraction: float = key(0.1, "half-width of the gap extreme's fit, fraction of the gap's length",
+                                  gt=0.0, le=1.0)
+    opr_high_v: float = key(3.0, "once-per-revolution TTL: a rising edge above this", "V", ge=-1e3, le=1e3)
+    opr_low_v: float = key(2.0, "once-per-revolution TTL: re-armed below this", "V", ge=-1e3, le=1e3)
+    dip_shape_exponent: float = key(0.0, "p of the dip shape (1 + (z/w)²)^-p (written by calibrate "
+                                    "clearance); 0: parabola fit only", ge=0.0, le=20.0)
+
+    def check(self) -> None:
+        if not self.opr_low_v < self.opr_high_v:
+            raise SettingsError("opr_low_v", f"must be below opr_high_v ({self.opr_low_v} >= {self.opr_high_v})")
+
+    def min_dip_codes(self, circuit_gain_codes: float) -> float:
+        return self.detect_min_dip_codes if self.detect_min_dip_codes is not None else 1e-4 * circuit_gain_codes
+
+
+@dataclass(frozen=True, kw_only=True)
+class NumberingSettings:
+    """Blade numbering from the once-per-revolution pulse or from passage timing."""
+
+    opr_blade0_pitches: float = key(0.5, "blade 0 passes this many pitches after the pulse",
+                                    ge=0.0, lt=1.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class EstimateSettings:
+    """Clearance per passage and per-blade summaries."""
+
+    summary_revolutions: int = key(10, "per-blade means over blocks of this many revolutions",
+                                   ge=1, le=1_000_000)
