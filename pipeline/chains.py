@@ -39,6 +39,9 @@ class ChainSpec:
     analog: Callable[[Any], list[str]]               # channels that get the sample checks
     describe: Callable[[Any], str]                   # one line about a section (rotorscope info)
     check: Callable[[Any], None] | None = None       # rules across tables (SettingsError)
+    #: measure rig constants: (section, recording, options) -> (new values of the section's
+    #: table, one line to print); options: ``start_s``, ``end_s`` (a steady segment) if given
+    calibrate: Callable[[Any, Any, dict], tuple[dict, str]] | None = None
 
 
 @functools.cache

@@ -38,6 +38,26 @@ class Stage:
         return f"{type(self).__name__}({', '.join(self.inputs)} -> {', '.join(self.outputs)})"
 
 
+class Continuity:
+    """Tells a stage where its input jumps: a chunk that does not start where the last one
+    stopped follows a gap (its filter states belong to the past). Empty chunks are neither."""
+
+    def __init__(self):
+        self.next_start: int | None = None
+
+    def first(self, chunk: Chunk) -> bool:
+        """The first non-empty chunk since the stage was made."""
+        return bool(len(chunk)) and self.next_start is None
+
+    def gap(self, chunk: Chunk) -> bool:
+        """Whether ``chunk`` follows a gap; then it becomes the last chunk seen (if not empty)."""
+        if not len(chunk):
+            return False
+        jumped = self.next_start is not None and chunk.start != self.next_start
+        self.next_start = chunk.stop
+        return jumped
+
+
 def run_stage(stage: Stage, *streams: Sequence[Item]) -> list[Item]:
     """Run a stage alone over pre-aligned chunk lists (one list per input), then finish it."""
     out: list[Item] = []

@@ -48,8 +48,8 @@ def _events(seen, signal):
 
 def test_phase_difference_twist_and_speed(torque):
     stages, seen = torque
-    x1, x2, start, kw = P._phase_args(stages["PhaseDifference"], seen)
-    psi, speed, twist = P.phase_difference(x1, x2, start, **kw)
+    x1, x2, start, kw = P.torque._phase_args(stages["PhaseDifference"], seen)
+    psi, speed, twist = P.torque.phase_difference(x1, x2, start, **kw)
     ref_twist, ref_speed = _cat(seen, "/torque/twist"), _cat(seen, "/torque/speed")
     assert len(twist) == len(ref_twist)
     both = np.isfinite(twist) & np.isfinite(ref_twist)
@@ -60,7 +60,7 @@ def test_phase_difference_twist_and_speed(torque):
     assert np.nanmax(np.abs(psi - _cat(seen, "/torque/phase"))) < 0.05
     # the same from a later start on the global grid (after a revolution to acquire)
     cut = 50 * kw["period"]
-    _, _, later = P.phase_difference(x1[cut:], x2[cut:], start + cut, **kw)
+    _, _, later = P.torque.phase_difference(x1[cut:], x2[cut:], start + cut, **kw)
     assert np.allclose(later[10:], twist[60:], rtol=1e-9, atol=0) and np.isfinite(later[10:]).all()
 
 
@@ -68,7 +68,7 @@ def test_phase_difference_twist_and_speed(torque):
 def test_frequency_tracker_follows_the_same_line(torque, sensor):
     stages, seen = torque
     stage = stages[f"FrequencyTracker:/torque/{sensor}/vibration"]
-    env, nu, freq, lock = P.frequency_tracker(*P._tracker_args(stage, seen))
+    env, nu, freq, lock = P.torque.frequency_tracker(*P.torque._tracker_args(stage, seen))
     pre = f"/torque/tracker/{sensor}"
     ref_nu, ref_lock = _cat(seen, f"{pre}/nu"), _cat(seen, f"{pre}/lock")
     assert len(nu) == len(ref_nu)
@@ -82,8 +82,8 @@ def test_frequency_tracker_follows_the_same_line(torque, sensor):
 
 def test_passage_detector_finds_the_same_passages(clearance):
     stages, seen = clearance
-    x, opr, start, kw = P._detector_args(stages["PassageDetector"], seen)
-    pos, code, gap_before, _, opr_ref, _, opr_count, baseline, _ = P.passage_detector(x, opr, start, **kw)
+    x, opr, start, kw = P.clearance._detector_args(stages["PassageDetector"], seen)
+    pos, code, gap_before, _, opr_ref, _, opr_count, baseline, _ = P.clearance.passage_detector(x, opr, start, **kw)
     ref = _events(seen, "/clearance/ecs1/blade_extremes")
     ref_pos = ref["index"] + ref["frac"]
     assert abs(len(pos) - len(ref_pos)) <= 0.01 * len(ref_pos)
@@ -101,7 +101,7 @@ def test_passage_detector_finds_the_same_passages(clearance):
     assert np.nanmedian(np.abs(baseline[:len(ref_base)] - ref_base)) < 0.02 * depth
     # the same passages from a later start (global sample indices)
     cut = 100_000
-    later = P.passage_detector(x[cut:], opr[cut:], start + cut, **kw)
+    later = P.clearance.passage_detector(x[cut:], opr[cut:], start + cut, **kw)
     assert np.allclose(later[0][later[0] > cut + 1000], pos[pos > cut + 1000], rtol=0, atol=1e-6)
     on_grid = baseline[cut // kw["decim"]:]  # the window (from the period) may differ by a sample
     assert len(later[7]) == len(on_grid) and np.median(np.abs(later[7] - on_grid)) < 0.002 * depth
@@ -117,7 +117,7 @@ def test_blade_numbering_gives_the_same_numbers(clearance, use_opr):
     ref_blade = np.concatenate([r.fields["blade"] for r in ref])
     ref_index = np.concatenate([r.fields["index"] for r in ref])
     f = _events(seen, stage.inputs[0])
-    blade, rev, dc, keep = P.blade_numbering(f, stage.blades, stage.use_opr, stage.offset)
+    blade, rev, dc, keep = P.clearance.blade_numbering(f, stage.blades, stage.use_opr, stage.offset)
     assert np.array_equal(f["index"][keep], ref_index)
     numbered = ref_blade >= 0
     assert numbered.mean() > 0.99
@@ -129,8 +129,8 @@ def test_blade_numbering_gives_the_same_numbers(clearance, use_opr):
 
 def test_clearance_estimator_gives_the_same_clearance(clearance):
     stages, seen = clearance
-    f, args = P._estimator_args(stages["ClearanceEstimator"], seen)
-    y, temperature, _, _ = P.clearance_estimator(f, *args)
+    f, args = P.clearance._estimator_args(stages["ClearanceEstimator"], seen)
+    y, temperature, _, _ = P.clearance.clearance_estimator(f, *args)
     ref_y = _events(seen, "/clearance/ecs1/passages")["clearance_mm"]
     assert np.array_equal(np.isnan(y), np.isnan(ref_y)) and np.isfinite(ref_y).mean() > 0.99
     assert np.nanmax(np.abs(y - ref_y)) < 1e-6
