@@ -22,6 +22,7 @@ COMMANDS = [
     "pipeline.commands.simulate_clearance",
     "pipeline.commands.influence",
     "pipeline.commands.calibrate_clearance",
+    "pipeline.commands.export",
 ]
 GROUPS = {
     "simulate": "make bench recordings with known truth",
