@@ -21,7 +21,6 @@ meets, and how the test bench's own seed scores (docs/torque.md, "How close to t
 from __future__ import annotations
 
 import argparse
-import inspect
 import math
 import tempfile
 import tomllib
@@ -38,11 +37,11 @@ from pipeline.mcap_source import McapSource
 from pipeline.rig import parse_rig
 from pipeline.sim.torque import scenario_from_dict, simulate
 from stages.torque.chain import build
-from stages.torque.tracker import FrequencyTracker
+from stages.torque.settings import TrackerSettings
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "recordings" / "scenarios"
 MEMORIES = (0.05, 0.07, 0.1, 0.15, 0.2, 0.3)
-CHAIN_MEMORY = inspect.signature(FrequencyTracker).parameters["frequency_s"].default
+CHAIN_MEMORY = TrackerSettings().frequency_s
 OUT_RATE = 1000.0
 AFTER, RAMP = slice(500, None), slice(1000, 1600)  # output samples: after 0.5 s, the stiffness fall
 

@@ -24,9 +24,12 @@ import numpy as np
 from pipeline import Chunk, run_stage
 from pipeline.graph import collect
 from pipeline.mcap_source import McapSource
+from pipeline.settings import parse_table
 from pipeline.sim.torque import scenario_from_dict, simulate
 from stages.torque.combine import StiffnessTorque
+from stages.torque.model import amplitude_ratio, inertia_factor, stiffness
 from stages.torque.separate import Separate
+from stages.torque.settings import SeparateSettings, TrackerSettings
 from stages.torque.tracker import FrequencyTracker
 
 # per set and part: first seed, count, mode frequency range (Hz), damping range, first random draw
@@ -46,8 +49,7 @@ def bench(seed: int, f_range, zeta_range, start_sign: int, draw: int) -> dict:
         rpm = float(rng.uniform(6000, 15000))
     jt, jp = float(rng.uniform(1.2, 2.5)), [float(rng.uniform(100, 180)) for _ in range(2)]
     ratios = [float(rng.uniform(4.8, 6.0)) for _ in range(2)]
-    k_j = 1 / jt + ratios[0] ** 2 / jp[0] + ratios[1] ** 2 / jp[1]
-    m = (2 * math.pi * f) ** 2 / k_j * math.radians(float(rng.uniform(0.5, 1.5)))
+    m = stiffness(f, inertia_factor(jt, jp, ratios)) * math.radians(float(rng.uniform(0.5, 1.5)))
     return dict(seed=seed, duration_s=2.2, sample_rate_hz=fs, teeth=teeth, speed_rpm=rpm,
                 natural_frequency_hz=f, damping_ratio=zeta, inertia_turbine=jt,
                 inertia_propellers=jp, gear_ratios=ratios, design_torque_nm=m,
@@ -69,9 +71,8 @@ def prepare(job) -> Path:
     d = collect(McapSource(rec))
     vib = {}
     for name, topic in (("gearbox", "/tach1/raw"), ("turbine", "/tach2/raw")):
-        sep = Separate(topic, "c", "v", carrier_highpass_hz=4 * b["f_max_hz"],
-                       vibration_band_hz=(0.5 * b["f_min_hz"], 2 * b["f_max_hz"]),
-                       vibration_rate_hz=1e4, output_rate_hz=1e3)
+        sep = Separate(topic, "c", "v", SeparateSettings(), search_hz=(b["f_min_hz"], b["f_max_hz"]),
+                       output_rate_hz=1e3)
         v = [c for c in run_stage(sep, [Chunk(topic, 0, b["sample_rate_hz"], d[topic], "V")])
              if c.signal == "v"]
         vib[name] = np.concatenate([c.samples for c in v])
@@ -90,17 +91,18 @@ def load(path: Path) -> tuple:
 
 def score(b: dict, vib: dict, truth: np.ndarray, **tracker) -> tuple:
     """Fused frequency of both trackers: medians |e| after 0.5 s and in the ramp, stiffness, valid."""
+    table = dict(tracker, **{k: b[k] for k in ("f_min_hz", "f_max_hz", "f_init_hz")})
+    settings, = parse_table(table, "torque.tracker", (TrackerSettings,))  # keys checked as in a rig
     outs = []
     for name, v in vib.items():
-        tr = FrequencyTracker("v", name, f_min_hz=b["f_min_hz"], f_max_hz=b["f_max_hz"],
-                              f_init_hz=b["f_init_hz"], output_rate_hz=1e3, **tracker)
+        tr = FrequencyTracker("v", name, settings, output_rate_hz=1e3)
         out = {}
         for c in run_stage(tr, [v]):
             out.setdefault(c.signal, []).append(c)
         outs += [Chunk(k, 0, 1e3, np.concatenate([c.samples for c in out[f"{name}/{k}"]]), "")
                  for k in ("frequency", "lock")]
     n = len(outs[0])
-    ratio = b["inertia_turbine"] * sum(i * i / j for i, j in zip(b["gear_ratios"], b["inertia_propellers"]))
+    ratio = amplitude_ratio(b["inertia_turbine"], b["inertia_propellers"], b["gear_ratios"])
     fuse = StiffnessTorque("tw", "fl", "fg", "lg", "ft", "lt", k_j=1.0, amplitude_ratio=ratio)
     fused = fuse.process(Chunk("tw", 0, 1e3, np.ones(n), ""),
                          Chunk("fl", 0, 1e3, np.zeros(n, dtype=np.int32), ""), *outs)[0].samples

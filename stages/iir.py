@@ -1,4 +1,9 @@
-"""IIR filtering in second-order sections with explicit state (as ``scipy.signal.sosfilt(zi=)``)."""
+"""IIR filtering in second-order sections with explicit state (as ``scipy.signal.sosfilt(zi=)``).
+
+:func:`sos_section` is the one second-order section of the package (transposed direct form II,
+scipy's recursion); :func:`sosfilt_kernel` runs a cascade of them, and the torque chain's
+``Separate`` its fixed filters.
+"""
 
 from __future__ import annotations
 
@@ -8,23 +13,53 @@ from numba import njit
 from pipeline import Chunk, Stage
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def sos_section(b0, b1, b2, a1, a2, z0, z1, v):
+    """One sample ``v`` through a normalised second-order section (a0 = 1).
+
+    Parameters
+    ----------
+    b0, b1, b2, a1, a2 : float
+        The section's coefficients (a row ``b0 b1 b2 1 a1 a2`` of an SOS matrix).
+    z0, z1 : float
+        Its transposed-direct-form-II state before the sample.
+    v : float
+        The input sample.
+
+    Returns
+    -------
+    out, z0, z1 : float
+        The output sample and the state after it.
+    """
+    out = b0 * v + z0
+    return out, b1 * v - a1 * out + z1, b2 * v - a2 * out
+
+
 @njit(cache=True)
 def sosfilt_kernel(sos, x, zi):
-    """Filter ``x`` through sections ``sos`` (n, 6), updating the state ``zi`` (n, 2) in place.
+    """Filter ``x`` through a cascade of second-order sections, as scipy's ``sosfilt``.
 
-    Transposed direct form II, the same recursion as scipy's ``sosfilt``.
+    Parameters
+    ----------
+    sos : ndarray, shape (n_sections, 6)
+        Normalised sections (a0 = 1), first section first.
+    x : ndarray
+        Input samples.
+    zi : ndarray, shape (n_sections, 2)
+        Each section's state; updated in place.
+
+    Returns
+    -------
+    y : ndarray of float64
+        The filtered samples.
     """
     y = np.empty(len(x), dtype=np.float64)
     n_sec = sos.shape[0]
     for k in range(len(x)):
         v = x[k]
         for s in range(n_sec):
-            b0, b1, b2 = sos[s, 0], sos[s, 1], sos[s, 2]
-            a1, a2 = sos[s, 4], sos[s, 5]
-            out = b0 * v + zi[s, 0]
-            zi[s, 0] = b1 * v - a1 * out + zi[s, 1]
-            zi[s, 1] = b2 * v - a2 * out
-            v = out
+            v, zi[s, 0], zi[s, 1] = sos_section(sos[s, 0], sos[s, 1], sos[s, 2], sos[s, 4],
+                                                sos[s, 5], zi[s, 0], zi[s, 1], v)
         y[k] = v
     return y
 

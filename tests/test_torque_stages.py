@@ -14,7 +14,16 @@ from stages.torque.combine import StiffnessTorque
 from stages.torque.phase import PhaseDifference
 from stages.torque.separate import Separate
 from stages.torque.model import rig_inertia_factor
+from stages.torque.settings import PhaseSettings, SeparateSettings, TrackerSettings
 from stages.torque.tracker import FrequencyTracker
+
+NU_HELD = dict(gain=0.0, search_gain=0.0, reacquire_gain=0.0)  # ν never steps
+
+
+def _tracker(f_min, f_max, f_init, **keys):
+    """A tracker alone, on /v at 10 kHz, its outputs under /tr at 1 kHz."""
+    return FrequencyTracker("/v", "/tr", TrackerSettings(f_min_hz=f_min, f_max_hz=f_max, f_init_hz=f_init, **keys),
+                            output_rate_hz=1000.0)
 
 
 @pytest.fixture(scope="module")
@@ -37,25 +46,22 @@ def test_whole_chain_is_chunk_invariant(short):
 
 def test_each_stage_alone_is_chunk_invariant(short):
     rig, raw = short
-    sep = lambda: [Separate("/tach1/raw", "/c", "/v", carrier_highpass_hz=1000.0,
-                            vibration_band_hz=(40.0, 500.0), vibration_rate_hz=10_000.0,
-                            output_rate_hz=1000.0)]
+    sep = lambda: [Separate("/tach1/raw", "/c", "/v", SeparateSettings(carrier_highpass_hz=1000.0),
+                            search_hz=(80.0, 250.0), output_rate_hz=1000.0)]
     assert_chunk_invariant(sep, {"/tach1/raw": raw["/tach1/raw"]}, trials=2)
-    phase = lambda: [PhaseDifference("/tach1/raw", "/tach2/raw", teeth=rig.torque.teeth,
-                                     psi0=rig.torque.phase_offset_rad, output_rate_hz=1000.0,
-                                     speed_min_rpm=1500.0, carrier_min_v=0.05)]
+    phase = lambda: [PhaseDifference("/tach1/raw", "/tach2/raw", PhaseSettings(), teeth=rig.torque.teeth,
+                                     psi0=rig.torque.phase_offset_rad, output_rate_hz=1000.0)]
     assert_chunk_invariant(phase, raw, trials=2)
-    tables = tuple(np.random.default_rng(k).normal(0, 0.03, rig.torque.teeth) for k in (1, 2))
-    phase_t = lambda: [PhaseDifference("/tach1/raw", "/tach2/raw", teeth=rig.torque.teeth,
-                                       psi0=rig.torque.phase_offset_rad, output_rate_hz=1000.0,
-                                       speed_min_rpm=1500.0, carrier_min_v=0.05, tooth_tables=tables)]
+    g, t = (tuple(np.random.default_rng(k).normal(0, 0.03, rig.torque.teeth)) for k in (1, 2))
+    tables = PhaseSettings(tooth_errors_gearbox_rad=g, tooth_errors_turbine_rad=t)
+    phase_t = lambda: [PhaseDifference("/tach1/raw", "/tach2/raw", tables, teeth=rig.torque.teeth,
+                                       psi0=rig.torque.phase_offset_rad, output_rate_hz=1000.0)]
     assert_chunk_invariant(phase_t, raw, trials=2)
     rng = np.random.default_rng(3)
     t = np.arange(8000) / 10_000.0
     u = np.sin(2 * np.pi * 150 * t) * (1 + 0.5 * np.sin(2 * np.pi * 3 * t)) + 0.1 * rng.standard_normal(len(t))
     u[3000:3004] = np.nan
-    track = lambda: [FrequencyTracker("/v", "/tr", f_min_hz=80.0, f_max_hz=250.0, f_init_hz=135.0,
-                                      output_rate_hz=1000.0)]
+    track = lambda: [_tracker(80.0, 250.0, 135.0)]
     assert_chunk_invariant(track, {"/v": Chunk("/v", 0, 10_000.0, u, "V")}, trials=2)
     n = 600
     cols = {"/tw": rng.normal(0.017, 1e-4, n), "/fl": rng.integers(0, 2, n).astype(np.int32) * 32,
@@ -70,8 +76,7 @@ def test_tracker_finds_a_clean_tone_and_holds_it_through_amplitude_swings():
     t = np.arange(30_000) / 10_000.0
     amp = 1 - 0.9 * 0.5 * (1 - np.cos(2 * np.pi * 1.3 * t))
     u = amp * np.sin(2 * np.pi * 165.0 * t) + 0.01 * np.random.default_rng(0).standard_normal(len(t))
-    tr = FrequencyTracker("/v", "/tr", f_min_hz=80.0, f_max_hz=250.0, f_init_hz=150.0,
-                          output_rate_hz=1000.0)
+    tr = _tracker(80.0, 250.0, 150.0)
     out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
     nu, lock = out["/tr/nu"], out["/tr/lock"]
     assert np.median(np.abs(nu[500:] / 165.0 - 1)) < 0.01
@@ -95,8 +100,7 @@ def test_tracker_stays_near_a_noise_driven_line_through_weak_drive(seed):
     """A 100 Hz, 1 % damped line searched from +10 %: once found, ν never runs far off when the
     drive is weak (a full-speed re-search ran it 5-18 % away on these seeds)."""
     u = _noise_driven_line(seed)
-    tr = FrequencyTracker("/v", "/tr", f_min_hz=60.0, f_max_hz=170.0, f_init_hz=110.0,
-                          output_rate_hz=1000.0)
+    tr = _tracker(60.0, 170.0, 110.0)
     out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
     e = np.abs(out["/tr/nu"][1000:] / 100.0 - 1)
     lock = out["/tr/lock"][1000:] > 0
@@ -109,8 +113,7 @@ def test_line_frequency_is_read_off_its_band_not_off_nu():
     """ν held 3 % below a tone (no steps at all): the frequency output still reads the tone."""
     t = np.arange(20_000) / 10_000.0
     u = np.sin(2 * np.pi * 165.0 * t) + 0.01 * np.random.default_rng(0).standard_normal(len(t))
-    tr = FrequencyTracker("/v", "/tr", f_min_hz=80.0, f_max_hz=250.0, f_init_hz=160.0,
-                          output_rate_hz=1000.0, gain=0.0, search_gain=0.0, reacquire_gain=0.0)
+    tr = _tracker(80.0, 250.0, 160.0, **NU_HELD)
     out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
     assert np.all(out["/tr/nu"] == 160.0)
     assert np.max(np.abs(out["/tr/frequency"][300:] / 165.0 - 1)) < 0.003
@@ -123,8 +126,7 @@ def test_a_real_tone_reads_without_its_negative_frequency_image(offset):
     it read this tone about 0.25 % low until subtracted; the flat band's is under 10⁻³."""
     f = 160.0 * (1 + offset)
     u = np.sin(2 * np.pi * f * np.arange(20_000) / 10_000.0)
-    tr = FrequencyTracker("/v", "/tr", f_min_hz=80.0, f_max_hz=250.0, f_init_hz=160.0,
-                          output_rate_hz=1000.0, gain=0.0, search_gain=0.0, reacquire_gain=0.0)
+    tr = _tracker(80.0, 250.0, 160.0, **NU_HELD)
     out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
     assert abs(out["/tr/frequency"][-1] / f - 1) < 0.0005
 
@@ -136,8 +138,7 @@ def test_reading_of_a_noise_driven_line_hardly_leans_towards_nu(seed):
     u = _noise_driven_line(seed)
     means = []
     for nu in (97.0, 103.0):
-        tr = FrequencyTracker("/v", "/tr", f_min_hz=60.0, f_max_hz=170.0, f_init_hz=nu,
-                              output_rate_hz=1000.0, gain=0.0, search_gain=0.0, reacquire_gain=0.0)
+        tr = _tracker(60.0, 170.0, nu, **NU_HELD)
         out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
         means.append(np.mean(out["/tr/frequency"][1000:]))
     assert abs(means[1] - means[0]) / 2 < 0.2  # Hz, of 100
@@ -148,8 +149,7 @@ def test_tracker_stays_locked_on_a_noise_driven_line(seed):
     """Once found, the lock holds while the line stays within a filter spacing of ν (it had
     dropped whenever the envelopes looked off-centre), and the frequency output follows it."""
     u = _noise_driven_line(seed)
-    tr = FrequencyTracker("/v", "/tr", f_min_hz=60.0, f_max_hz=170.0, f_init_hz=110.0,
-                          output_rate_hz=1000.0)
+    tr = _tracker(60.0, 170.0, 110.0)
     out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
     lock = out["/tr/lock"][1000:] > 0
     e = np.abs(out["/tr/frequency"][1000:] / 100.0 - 1)
@@ -159,7 +159,22 @@ def test_tracker_stays_locked_on_a_noise_driven_line(seed):
 
 def test_tracker_does_not_lock_on_noise():
     u = np.random.default_rng(4).standard_normal(40_000).astype(np.float32)
-    tr = FrequencyTracker("/v", "/tr", f_min_hz=60.0, f_max_hz=170.0, f_init_hz=110.0,
-                          output_rate_hz=1000.0)
+    tr = _tracker(60.0, 170.0, 110.0)
     out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
     assert out["/tr/lock"].mean() < 0.01
+
+
+def test_torque_kernels_take_at_most_eight_arguments():
+    """Kernels are functions of (inputs, one settings record, one state record, work arrays)."""
+    import importlib
+    import pkgutil
+
+    import stages.torque
+    from numba.core.registry import CPUDispatcher
+
+    modules = [importlib.import_module(f"stages.torque.{m.name}")
+               for m in pkgutil.iter_modules(stages.torque.__path__)] + [importlib.import_module("stages.iir")]
+    kernels = {f"{m.__name__}.{name}": f.py_func.__code__.co_argcount for m in modules
+               for name, f in vars(m).items() if isinstance(f, CPUDispatcher)}
+    assert len(kernels) > 15
+    assert {k: n for k, n in kernels.items() if n > 8} == {}

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 from scipy import ndimage, signal
 
-from stages.torque.phase import HYSTERESIS
+from stages.torque.crossings import HYSTERESIS
 from stages.torque.tracker import BAND_ORDER
 
 from ..chain_stages import batches
@@ -15,18 +16,25 @@ from ..timing import best_time
 from .common import _joined, _set_up
 
 
+def _settings(stage, seen) -> SimpleNamespace:
+    """The kernel settings record of a set-up copy of ``stage``, as attributes."""
+    cfg = _set_up(stage, seen).cfg[0]
+    return SimpleNamespace(**{k: cfg[k].tolist() if cfg[k].ndim else cfg[k].item() for k in cfg.dtype.names})
+
+
 # --- Separate ---------------------------------------------------------------------------------
 
 def separate(stage, seen):
     """Carrier high-pass and vibration low-pass/decimate/high-pass with sosfilt."""
     x = np.nan_to_num(_joined(stage, seen))
-    stage = _set_up(stage, seen)
-    hp = stage.hp[None, :]
-    vhp = stage.vhp[None, :]
+    cfg = _settings(stage, seen)
+    hp = np.array([cfg.carrier_hp])
+    vhp = np.array([cfg.vibration_hp])
+    lp = np.array(cfg.vibration_lp)
 
     def run():
         car = signal.sosfilt(hp, x).astype(np.float32)
-        w = signal.sosfilt(stage.lp, x)[::stage.decim]
+        w = signal.sosfilt(lp, x)[::cfg.decim]
         return car, signal.sosfilt(vhp, w).astype(np.float32)
     return len(x), best_time(run, repeat=3, min_time=0.0)
 
@@ -117,12 +125,11 @@ def phase_difference(x1, x2, start, *, teeth, psi0, period, fs, amp_window, amp_
 
 
 def _phase_args(stage, seen):
-    st = _set_up(stage, seen)
+    cfg = _settings(stage, seen)
     x1, x2 = _joined(stage, seen, 0), _joined(stage, seen, 1)
     start = batches(stage, seen)[0][0].start
-    tooth_at_min = st.rate * 2 * math.pi / (st.teeth * st.speed_min)
-    kw = dict(teeth=st.teeth, psi0=st.psi0, period=st.period, fs=st.rate,
-              amp_window=int(2 * tooth_at_min), amp_min=st.amp_min, speed_min=st.speed_min)
+    kw = dict(teeth=cfg.teeth, psi0=cfg.psi0, period=cfg.out_period, fs=cfg.rate_hz,
+              amp_window=int(cfg.max_gap), amp_min=cfg.amp_min, speed_min=cfg.speed_min)
     return x1, x2, start, kw
 
 
@@ -164,8 +171,8 @@ def _centre_step(p1, p2, p3):
 
 
 def frequency_tracker(u, start, st, nu):
-    """Envelopes, ν, the line's frequency and lock on the output grid from ν = ``nu``; ``st`` a
-    FrequencyTracker set up for u's rate (its parameters only).
+    """Envelopes, ν, the line's frequency and lock on the output grid from ν = ``nu``; ``st`` the
+    kernel settings of a FrequencyTracker set up for u's rate (``_settings``).
 
     The three resonant filters (eq. 18, complex one-pole form), the envelope smoothing, the
     reading band (complex one-pole sections in cascade), its leaky integral and their two lag
@@ -175,7 +182,7 @@ def frequency_tracker(u, start, st, nu):
     input power's smoothing does not depend on ν and is one ``lfilter`` per run of trusted
     samples.
     """
-    dt, n = 1.0 / st.rate, len(u)
+    dt, n = st.dt, len(u)
     ok = np.isfinite(u)
     msu = np.zeros(n)
     edges = np.flatnonzero(np.diff(np.concatenate(([0], ok.astype(np.int8), [0]))))
@@ -193,7 +200,7 @@ def frequency_tracker(u, start, st, nu):
     ema_r, settle, found = 1.0, st.settle_n, False
     z, p_env = np.zeros(3, complex), np.zeros(3)
     yb, last, lag = np.zeros(BAND_ORDER + 1, complex), np.zeros(2, complex), np.zeros(2, complex)
-    poles, g, band, band_g = _poles(nu, st.delta_rel, st.bw_rel, st.band_rel, dt)
+    poles, g, band, band_g = _poles(nu, st.delta_rel, st.bandwidth_rel, st.band_rel, dt)
     o0 = 0
     a = 0
     for b in ends:
@@ -231,7 +238,7 @@ def frequency_tracker(u, start, st, nu):
         def locks(nu, ema_r):
             ok_nu = settled[k] & (st.f_min < nu < st.f_max)
             power = 2.0 * st.power_share * msu[a + k]
-            centred = ok_nu & (ema_r < st.r_lock) & (e[1] >= e[0]) & (e[1] >= e[2]) & (e[1] ** 2 >= power)
+            centred = ok_nu & (ema_r < st.lock_step) & (e[1] >= e[0]) & (e[1] >= e[2]) & (e[1] ** 2 >= power)
             seen = found | (np.concatenate(([0], np.cumsum(centred)[:-1])) > 0)  # locked before
             with np.errstate(invalid="ignore"):
                 near = (np.abs(f / nu - 1.0) < st.delta_rel) & ((e ** 2).sum(axis=0) >= power)
@@ -247,7 +254,7 @@ def frequency_tracker(u, start, st, nu):
             ema_r += st.ema_step * ((0.0 if centred else 1.0) - ema_r)
             gain = (st.reacquire_gain if found else st.search_gain) if ema_r > st.search_when else st.gain
             nu = min(max(nu + gain * st.delta_rel * nu * move, st.f_min), st.f_max)
-            poles, g, band, band_g = _poles(nu, st.delta_rel, st.bw_rel, st.band_rel, dt)
+            poles, g, band, band_g = _poles(nu, st.delta_rel, st.bandwidth_rel, st.band_rel, dt)
             if at_end:
                 lk[-1] = locks(nu, ema_r)[-1]
                 nu_out[o1 - 1] = nu
@@ -259,7 +266,7 @@ def frequency_tracker(u, start, st, nu):
 
 
 def _tracker_args(stage, seen):
-    return _joined(stage, seen), batches(stage, seen)[0][0].start, _set_up(stage, seen), float(stage.st[0])
+    return _joined(stage, seen), batches(stage, seen)[0][0].start, _settings(stage, seen), float(stage.state[0].nu)
 
 
 def tracker(stage, seen):

@@ -13,6 +13,11 @@ def _build(section):
     return build(section)
 
 
+def _calibrate(section, recording, options):
+    from .calibrate import calibrate
+    return calibrate(section, recording, options)
+
+
 def _check(section: TorqueRig) -> None:
     ph = section.setting(PhaseSettings)
     for name in ("tooth_errors_gearbox_rad", "tooth_errors_turbine_rad"):
@@ -30,4 +35,5 @@ CHAIN = ChainSpec(
     analog=lambda r: [r.tach_gearbox, r.tach_turbine],
     describe=lambda t: (f"torque: {t.tach_gearbox} + {t.tach_turbine}, {t.teeth} teeth, psi0 "
                         f"{t.phase_offset_rad:.4f} rad, k_J {rig_inertia_factor(t):.4g} 1/(kg m^2)"),
-    check=_check)
+    check=_check,
+    calibrate=_calibrate)

@@ -49,18 +49,59 @@ import numpy as np
 from numba import njit
 
 from pipeline import Chunk, Stage
-from pipeline.errors import UserError
+from pipeline.settings import settings_record, state_record
+from pipeline.stage import Continuity
 
-from .grid import grid_range
+from .grid import grid_range, output_period
+from .settings import TrackerSettings
 
-# scalar state; z (3 complex) is a (3, 2) array
-NU, MSU, EMA_R, SETTLE, P1, P2, P3, FOUND = range(8)
-# the reading band's complex state: its four sections, the integral of its output, the last
-# output and integral, and their smoothed lag products
-B_SECTIONS, B_INT, B_LAST, B_LAST_INT, B_RV, B_RX = 0, 4, 5, 6, 7, 8
-BAND_STATE = 9
-BAND_ORDER = 4
-LEAK_REL = 0.1
+BAND_ORDER = 4       # order of the reading band's Butterworth low-pass: flat over the line
+LEAK_REL = 0.1       # the band output's integral leaks below LEAK_REL·f_min (no drift at DC)
+OFF_CENTRE_S = 0.05  # memory of the share of non-centred steps (search_when, lock_step)
+SETTLE_TAUS = 2      # after a restart, lock waits two time constants of the resonant filters
+
+#: the kernel's settings, from TrackerSettings and the input rate (records of type np.record, whose
+#: fields read by name in Python as in numba)
+TRACKER_SETTINGS = np.dtype((np.record, [
+    ("step", np.int64),             # input samples between centre steps (step_s)
+    ("out_period", np.int64),       # input samples per output sample
+    ("dt", np.float64),             # sample interval, s
+    ("f_min", np.float64),          # clamp of ν, Hz
+    ("f_max", np.float64),
+    ("delta_rel", np.float64),      # Δ/ν
+    ("bandwidth_rel", np.float64),  # k_Φ/(2π·ν)
+    ("gain", np.float64),           # a of eq. 20 while tracking, units of Δ
+    ("search_gain", np.float64),    # step of the search, units of Δ
+    ("reacquire_gain", np.float64), # step of a re-search once locked, units of Δ
+    ("search_when", np.float64),    # share of non-centred steps above which ν searches
+    ("lock_step", np.float64),      # share of non-centred steps below which lock is possible
+    ("power_share", np.float64),    # share of the input power the middle filter holds if locked
+    ("band_rel", np.float64),       # half-width of the reading band / ν
+    ("ema_step", np.float64),       # per-step weight of the non-centred share's smoothing
+    ("ema_power", np.float64),      # per-sample weight of the input power's smoothing
+    ("ema_env", np.float64),        # per-sample weight of the envelope powers' smoothing
+    ("ema_freq", np.float64),       # per-sample weight of the lag products' smoothing
+    ("leak", np.float64),           # per-sample decay of the band output's integral
+    ("settle_n", np.int64),         # samples lock waits after a restart
+]))
+
+#: the kernel's state
+TRACKER_STATE = np.dtype((np.record, [
+    ("nu", np.float64),                              # centre ν of the filters, Hz
+    ("mean_square", np.float64),                     # smoothed input power mean(u²)
+    ("off_centre", np.float64),                      # smoothed share of non-centred steps
+    ("settle", np.int64),                            # samples left before lock is possible
+    ("found", np.int64),                             # 1: locked since the last restart
+    ("power", np.float64, (3,)),                     # smoothed envelope powers x̄1², x̄2², x̄3²
+    ("z_re", np.float64, (3,)),                      # the resonant filters' states, real part
+    ("z_im", np.float64, (3,)),                      # and imaginary part
+    ("band", np.complex128, (BAND_ORDER,)),          # the reading band's section outputs
+    ("band_int", np.complex128),                     # leaky integral of the band's output
+    ("band_last", np.complex128),                    # the band's previous output y₋₁
+    ("band_last_int", np.complex128),                # the integral's previous value
+    ("lag", np.complex128),                          # smoothed lag product ⟨y·y*₋₁⟩
+    ("lag_int", np.complex128),                      # the same of the integral
+]))
 
 
 @njit(cache=True, error_model="numpy")
@@ -72,6 +113,18 @@ def _centre_step(p1, p2, p3):
     Newton step on the envelope difference of eq. 19, whose curvature normalises away the
     vibration amplitude), limited to ±1; if the middle filter is not the peak, one full Δ
     towards the larger outer envelope (the search of fig. 4), reported as not centred.
+
+    Parameters
+    ----------
+    p1, p2, p3 : float
+        The smoothed envelope powers x̄1², x̄2², x̄3² (each > 0).
+
+    Returns
+    -------
+    move : float
+        The step of ν in units of Δ, −1 … 1.
+    centred : bool
+        Whether the middle filter is the peak and the vertex lies within ±Δ of ν.
     """
     y1, y2, y3 = 1.0 / p1, 1.0 / p2, 1.0 / p3
     curv = y1 - 2.0 * y2 + y3
@@ -84,7 +137,20 @@ def _centre_step(p1, p2, p3):
 
 @njit(cache=True, error_model="numpy")
 def _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g):
-    """The three filters' poles r·e^{iΩT} (real, imaginary) and input gains 1 − r around ``nu``."""
+    """The three filters' poles r·e^{iΩT} and input gains 1 − r around ν (eq. 18,
+    impulse-invariant; Ω = ν·(1 + (q − 1)·``delta_rel``), r = e^{−π·``bw_rel``·ν·T}).
+
+    Parameters
+    ----------
+    nu : float
+        The centre ν, Hz.
+    delta_rel, bw_rel : float
+        Δ/ν and k_Φ/(2π·ν).
+    dt : float
+        The sample interval T, s.
+    pr, pi_, g : ndarray of float64, len 3
+        Written: the poles' real and imaginary parts and the gains, low filter first.
+    """
     r = math.exp(-math.pi * bw_rel * nu * dt)
     for q in range(3):
         om = nu * (1.0 + (q - 1) * delta_rel)
@@ -96,7 +162,19 @@ def _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g):
 @njit(cache=True, error_model="numpy")
 def _band_poles(nu, band_rel, dt, bp, bg):
     """The reading band: a Butterworth low-pass of cut-off ``band_rel``·ν shifted up to ν, as
-    BAND_ORDER complex one-pole sections (impulse-invariant poles ``bp``), each of unit gain at ν."""
+    BAND_ORDER complex one-pole sections, each of unit gain at ν.
+
+    Parameters
+    ----------
+    nu : float
+        The centre ν, Hz.
+    band_rel : float
+        The cut-off over ν.
+    dt : float
+        The sample interval T, s.
+    bp, bg : ndarray of complex128, len BAND_ORDER
+        Written: the sections' impulse-invariant poles and input gains.
+    """
     wc, rot = 2.0 * math.pi * band_rel * nu, 2.0j * math.pi * nu
     for k in range(BAND_ORDER):
         s = wc * cmath.exp(1j * math.pi * (2 * k + BAND_ORDER + 1) / (2 * BAND_ORDER)) + rot
@@ -105,29 +183,67 @@ def _band_poles(nu, band_rel, dt, bp, bg):
 
 
 @njit(cache=True)
-def restart(st, z, band, settle_n):
-    """After NaN input or a gap: ν kept; the filters, the reading band, its lag products and the
-    lock evidence start again, and lock waits ``settle_n`` samples."""
-    z[:, :] = 0.0
-    band[:] = 0.0
-    st[MSU] = 0.0
-    st[P1:P3 + 1] = 0.0
-    st[EMA_R] = 1.0
-    st[SETTLE] = settle_n
-    st[FOUND] = 0.0
+def restart(st, settle_n):
+    """After NaN input or a gap: the filters, the reading band, its lag products and the lock
+    evidence start again (ν kept).
+
+    Parameters
+    ----------
+    st : TRACKER_STATE record
+        Updated: every field but ``nu``.
+    settle_n : int
+        Samples lock then waits (``settle``).
+    """
+    st.z_re[:] = 0.0
+    st.z_im[:] = 0.0
+    st.band[:] = 0.0
+    st.band_int = st.band_last = st.band_last_int = st.lag = st.lag_int = 0.0
+    st.mean_square = 0.0
+    st.power[:] = 0.0
+    st.off_centre = 1.0
+    st.settle = settle_n
+    st.found = 0
+
+
+@njit(cache=True, inline="always")
+def _per_sample(st):
+    """The scalars of ``st`` the kernel updates every sample (it keeps them in locals)."""
+    return (st.mean_square, st.settle, st.band_int, st.band_last, st.band_last_int, st.lag,
+            st.lag_int)
 
 
 @njit(cache=True, error_model="numpy")
-def tracker_kernel(u, start, step, out_period, st, z, band, dt, f_min, f_max, delta_rel, bw_rel,
-                   gain, search_gain, search_when, r_lock, power_share, ema_step, ema_power,
-                   ema_env, settle_n, reacquire_gain, ema_freq, band_rel, leak):
-    """Run the three filters over ``u`` (from index ``start``); update ν on the step grid.
+def tracker_kernel(u, start, settings, state):
+    """Run the three filters and the reading band over ``u``; step ν on the step grid (eq. 18-20).
 
-    Returns, on the output grid (``index % out_period == 0``): the envelopes x̄1, x̄2, x̄3, ν (Hz),
-    the line's frequency (Hz; NaN until the filters have output) and the lock indicator (0/1).
+    Parameters
+    ----------
+    u : ndarray of float64
+        Vibration samples, the first at global index ``start``; NaN/Inf restarts the filters.
+    start : int
+        Global index of ``u[0]``.
+    settings : ndarray of one TRACKER_SETTINGS record
+    state : ndarray of one TRACKER_STATE record
+        Updated in place (every field; ``nu`` on the step grid ``index % step == 0``).
+
+    Returns
+    -------
+    env : ndarray of float32, shape (3, n_out)
+        The envelopes x̄1, x̄2, x̄3 on the output grid (``index % out_period == 0``).
+    nu : ndarray of float64
+        ν, Hz.
+    frequency : ndarray of float64
+        The line's frequency read off the band, Hz; NaN until the band has output.
+    lock : ndarray of int32
+        1 while locked.
     """
-    first = -(-start // out_period)
-    n_out = -(-(start + len(u)) // out_period) - first
+    cfg, st = settings[0], state[0]
+    step, out_period, dt, f_min, f_max = cfg.step, cfg.out_period, cfg.dt, cfg.f_min, cfg.f_max
+    delta_rel, bw_rel, band_rel, settle_n = cfg.delta_rel, cfg.bandwidth_rel, cfg.band_rel, cfg.settle_n
+    ema_power, ema_env, ema_freq, leak = cfg.ema_power, cfg.ema_env, cfg.ema_freq, cfg.leak
+    r_lock, power_share = cfg.lock_step, cfg.power_share
+    first, stop = grid_range(start, start + len(u), out_period)
+    n_out = stop - first
     env = np.empty((3, n_out), dtype=np.float32)
     nu_out = np.empty(n_out)
     f_out = np.empty(n_out)
@@ -138,46 +254,49 @@ def tracker_kernel(u, start, step, out_period, st, z, band, dt, f_min, f_max, de
     e = np.empty(3)
     bp = np.empty(BAND_ORDER, dtype=np.complex128)
     bg = np.empty(BAND_ORDER, dtype=np.complex128)
-    nu = st[NU]
+    z_re, z_im, band, power = st.z_re, st.z_im, st.band, st.power
+    nu = st.nu
+    # the per-sample scalars in locals for the loop (stored back at the end)
+    msu, settle, y_int, y_last, y_last_int, lag, lag_int = _per_sample(st)
     _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g)
     _band_poles(nu, band_rel, dt, bp, bg)
     for k in range(len(u)):
         i = start + k
         x = u[k]
         if not np.isfinite(x):
-            restart(st, z, band, settle_n)
+            restart(st, settle_n)
+            msu, settle, y_int, y_last, y_last_int, lag, lag_int = _per_sample(st)
         else:
             for q in range(3):
-                re = pr[q] * z[q, 0] - pi_[q] * z[q, 1] + g[q] * x
-                im = pr[q] * z[q, 1] + pi_[q] * z[q, 0]
-                z[q, 0] = re
-                z[q, 1] = im
+                re = pr[q] * z_re[q] - pi_[q] * z_im[q] + g[q] * x
+                im = pr[q] * z_im[q] + pi_[q] * z_re[q]
+                z_re[q] = re
+                z_im[q] = im
             y = complex(x)
             for j in range(BAND_ORDER):  # the reading band's sections in cascade
-                y = bp[j] * band[B_SECTIONS + j] + bg[j] * y
-                band[B_SECTIONS + j] = y
-            yx = leak * band[B_INT] + dt * y
-            band[B_INT] = yx
-            band[B_RV] += ema_freq * (y * band[B_LAST].conjugate() - band[B_RV])
-            band[B_RX] += ema_freq * (yx * band[B_LAST_INT].conjugate() - band[B_RX])
-            band[B_LAST] = y
-            band[B_LAST_INT] = yx
-            st[MSU] += ema_power * (x * x - st[MSU])
+                y = bp[j] * band[j] + bg[j] * y
+                band[j] = y
+            y_int = leak * y_int + dt * y
+            lag += ema_freq * (y * y_last.conjugate() - lag)
+            lag_int += ema_freq * (y_int * y_last_int.conjugate() - lag_int)
+            y_last = y
+            y_last_int = y_int
+            msu += ema_power * (x * x - msu)
             for q in range(3):
-                st[P1 + q] += ema_env * (4.0 * (z[q, 0] * z[q, 0] + z[q, 1] * z[q, 1]) - st[P1 + q])
-            if st[SETTLE] > 0:
-                st[SETTLE] -= 1
+                power[q] += ema_env * (4.0 * (z_re[q] * z_re[q] + z_im[q] * z_im[q]) - power[q])
+            if settle > 0:
+                settle -= 1
         for q in range(3):
-            e[q] = math.sqrt(st[P1 + q])
-        if i % step == 0 and st[SETTLE] == 0 and st[P1] > 0.0 and st[P2] > 0.0 and st[P3] > 0.0:
-            move, centred = _centre_step(st[P1], st[P2], st[P3])
-            st[EMA_R] += ema_step * ((0.0 if centred else 1.0) - st[EMA_R])
-            if st[EMA_R] > search_when:  # once locked, a lost line is searched for gently
-                a = reacquire_gain if st[FOUND] > 0 else search_gain
+            e[q] = math.sqrt(power[q])
+        if i % step == 0 and settle == 0 and power[0] > 0.0 and power[1] > 0.0 and power[2] > 0.0:
+            move, centred = _centre_step(power[0], power[1], power[2])
+            st.off_centre += cfg.ema_step * ((0.0 if centred else 1.0) - st.off_centre)
+            if st.off_centre > cfg.search_when:  # once locked, a lost line is searched for gently
+                a = cfg.reacquire_gain if st.found > 0 else cfg.search_gain
             else:
-                a = gain
+                a = cfg.gain
             nu = min(max(nu + a * delta_rel * nu * move, f_min), f_max)  # eq. 20 and the clamp
-            st[NU] = nu
+            st.nu = nu
             _poles(nu, delta_rel, bw_rel, dt, pr, pi_, g)
             _band_poles(nu, band_rel, dt, bp, bg)
         if i % out_period == 0:
@@ -185,76 +304,65 @@ def tracker_kernel(u, start, step, out_period, st, z, band, dt, f_min, f_max, de
             for q in range(3):
                 env[q, m] = e[q]
             nu_out[m] = nu
-            rv, rx = band[B_RV], band[B_RX]
-            f = (cmath.phase(rv) + cmath.phase(rx)) / (4.0 * math.pi * dt) if rv != 0.0 else np.nan
+            f = (cmath.phase(lag) + cmath.phase(lag_int)) / (4.0 * math.pi * dt) if lag != 0.0 else np.nan
             f_out[m] = f
-            settled = st[SETTLE] == 0 and f_min < nu < f_max
-            locked = (settled and st[EMA_R] < r_lock and e[1] >= e[0] and e[1] >= e[2]
-                      and e[1] * e[1] >= power_share * 2.0 * st[MSU])
-            if not locked and settled and st[FOUND] > 0:  # the line still within a spacing of ν
+            settled = settle == 0 and f_min < nu < f_max
+            locked = (settled and st.off_centre < r_lock and e[1] >= e[0] and e[1] >= e[2]
+                      and e[1] * e[1] >= power_share * 2.0 * msu)
+            if not locked and settled and st.found > 0:  # the line still within a spacing of ν
                 locked = (abs(f / nu - 1.0) < delta_rel
-                          and e[0] * e[0] + e[1] * e[1] + e[2] * e[2] >= power_share * 2.0 * st[MSU])
+                          and e[0] * e[0] + e[1] * e[1] + e[2] * e[2] >= power_share * 2.0 * msu)
             lock_out[m] = 1 if locked else 0
             if locked:
-                st[FOUND] = 1.0
+                st.found = 1
+    st.mean_square, st.settle, st.band_int, st.band_last = msu, settle, y_int, y_last
+    st.band_last_int, st.lag, st.lag_int = y_last_int, lag, lag_int
     return env, nu_out, f_out, lock_out
 
 
 class FrequencyTracker(Stage):
-    """vibration component -> envelopes, ν (Hz) and lock of one sensor, at the output rate."""
+    """vibration component -> envelopes, ν (Hz), line frequency (Hz) and lock of one sensor, at
+    the output rate; ``prefix`` heads the output names."""
 
-    def __init__(self, vibration: str, prefix: str, *, f_min_hz: float, f_max_hz: float,
-                 f_init_hz: float, output_rate_hz: float, delta_rel: float = 0.065,
-                 bandwidth_rel: float = 0.065, gain: float = 0.016, search_gain: float = 0.1,
-                 reacquire_gain: float = 0.02, search_when: float = 0.8, step_s: float = 0.005,
-                 envelope_s: float = 0.04, lock_step: float = 0.2, power_share: float = 0.25,
-                 frequency_s: float = 0.1, band_rel: float = 0.2):
+    def __init__(self, vibration: str, prefix: str, settings: TrackerSettings, *,
+                 output_rate_hz: float):
         self.inputs = (vibration,)
         self.outputs = tuple(f"{prefix}/{n}" for n in ("env_low", "env_mid", "env_high", "nu",
                                                             "frequency", "lock"))
-        self.f_min, self.f_max, self.out_rate = f_min_hz, f_max_hz, output_rate_hz
-        self.delta_rel, self.bw_rel, self.gain, self.step_s = delta_rel, bandwidth_rel, gain, step_s
-        self.search_gain, self.search_when, self.envelope_s = search_gain, search_when, envelope_s
-        self.r_lock, self.power_share, self.reacquire_gain = lock_step, power_share, reacquire_gain
-        self.frequency_s, self.band_rel = frequency_s, band_rel
-        self.st = np.zeros(8)
-        self.st[NU], self.st[EMA_R] = f_init_hz, 1.0
-        self.z = np.zeros((3, 2))
-        self.band = np.zeros(BAND_STATE, dtype=np.complex128)
+        self.settings, self.out_rate = settings, output_rate_hz
+        # the kernel's settings and state as the one-element arrays of their records: numba types an array argument fast, a record slowly
+        self.state = state_record(TRACKER_STATE, nu=settings.f_start_hz, off_centre=1.0).base
         self.rate = None
-        self.next_start = None
+        self.continuity = Continuity()
 
     def _setup(self, fs: float) -> None:
+        s = self.settings
         self.rate = fs
-        p = fs / self.out_rate
-        if not float(p).is_integer():
-            raise UserError(f"tracker: output rate {self.out_rate} Hz does not divide {fs} Hz")
-        self.out_period = int(p)
-        self.step = max(1, round(self.step_s * fs))
-        self.ema_step = 1.0 - math.exp(-self.step_s / 0.05)  # |step| smoothed over 50 ms
-        tau = 1.0 / (math.pi * self.bw_rel * self.st[NU])  # the filters' time constant
-        self.ema_power = 1.0 - math.exp(-1.0 / (tau * fs))
-        self.ema_env = 1.0 - math.exp(-1.0 / (self.envelope_s * fs))
-        self.settle_n = int(math.ceil(2 * tau * fs))
-        self.ema_freq = 1.0 - math.exp(-1.0 / (self.frequency_s * fs))
-        self.leak = math.exp(-2.0 * math.pi * LEAK_REL * self.f_min / fs)
-        self.st[SETTLE] = self.settle_n
+        tau = 1.0 / (math.pi * s.bandwidth_rel * s.f_start_hz)  # the filters' time constant
+        self.cfg = settings_record(
+            TRACKER_SETTINGS, step=max(1, round(s.step_s * fs)), out_period=output_period(fs, self.out_rate),
+            dt=1.0 / fs, f_min=s.f_min_hz, f_max=s.f_max_hz, delta_rel=s.delta_rel,
+            bandwidth_rel=s.bandwidth_rel, gain=s.gain, search_gain=s.search_gain,
+            reacquire_gain=s.reacquire_gain, search_when=s.search_when, lock_step=s.lock_step,
+            power_share=s.power_share, band_rel=s.band_rel,
+            ema_step=1.0 - math.exp(-s.step_s / OFF_CENTRE_S),
+            ema_power=1.0 - math.exp(-1.0 / (tau * fs)),
+            ema_env=1.0 - math.exp(-1.0 / (s.envelope_s * fs)),
+            ema_freq=1.0 - math.exp(-1.0 / (s.frequency_s * fs)),
+            leak=math.exp(-2.0 * math.pi * LEAK_REL * s.f_min_hz / fs),
+            settle_n=int(math.ceil(SETTLE_TAUS * tau * fs))).base
+        self.state[0].settle = self.cfg[0].settle_n
+        self.period = int(self.cfg[0].out_period)
 
     def process(self, chunk: Chunk) -> list[Chunk]:
         if self.rate is None:
             self._setup(chunk.rate_hz)
-        if len(chunk) and self.next_start is not None and chunk.start != self.next_start:
-            restart(self.st, self.z, self.band, self.settle_n)  # a gap
-        if len(chunk):
-            self.next_start = chunk.stop
-        env, nu, freq, lock = tracker_kernel(
-            chunk.samples.astype(np.float64), chunk.start, self.step, self.out_period, self.st,
-            self.z, self.band, 1.0 / self.rate, self.f_min, self.f_max, self.delta_rel, self.bw_rel,
-            self.gain, self.search_gain, self.search_when, self.r_lock, self.power_share,
-            self.ema_step, self.ema_power, self.ema_env, self.settle_n, self.reacquire_gain,
-            self.ema_freq, self.band_rel, self.leak)
-        first, _ = grid_range(chunk.start, chunk.stop, self.out_period)
-        r = self.rate / self.out_period
+        if self.continuity.gap(chunk):
+            restart(self.state[0], self.cfg[0].settle_n)  # a gap
+        env, nu, freq, lock = tracker_kernel(chunk.samples.astype(np.float64), chunk.start,
+                                             self.cfg, self.state)
+        first, _ = grid_range(chunk.start, chunk.stop, self.period)
+        r = self.rate / self.period
         units = ("V", "V", "V", "Hz", "Hz", "")
         data = (env[0], env[1], env[2], nu, freq, lock)
         return [chunk.derive(x, signal=name, start=first, rate_hz=r, unit=u)
