@@ -1,6 +1,6 @@
 """Seed 000's fig. 4 again: the search from a 10 % offset and the tracking of a change at 1 s.
 
-``python -m stages.torque.fig4 [RECORDING] [--out PNG]`` replays the torque chain over the demo
+``python -m benchmarks.fig4 [RECORDING] [--out PNG]`` replays the torque chain over the demo
 recording and plots the trackers' ν (both sensors), the fused frequency and the truth, with the
 three envelopes and the lock indicator below.
 """
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[1]
 DEMO = REPO / "recordings" / "torque_demo.mcap"
 OUT = REPO / "docs" / "img" / "torque_fig4.png"
 
