@@ -37,6 +37,8 @@ KINDS = {
     "nonfinite": "NaN or infinite samples: delivered as NaN",
     "flat": "a run of identical samples (stuck sensor): delivered as NaN",
     "clipped": "samples sitting at the channel's extreme value (saturated input): delivered as NaN",
+    "cannot_measure": "a chain cannot measure over a stretch (no lock, no line): its outputs there are NaN and flagged",
+    "dropped": "events a chain discarded, left unnumbered or without a value (more than its limit in a second)",
 }
 
 DIAGNOSTIC_SCHEMA = json.dumps({

@@ -9,11 +9,12 @@ signal without the stages knowing about them. Stages of several sample inputs ar
 from __future__ import annotations
 
 from collections import deque
-from typing import Iterable, Protocol
+from typing import Callable, Iterable, Protocol
 
 import numpy as np
 
 from .chunk import Chunk, EventChunk
+from .diagnostics import Diagnostic
 from .stage import Item, Stage
 
 
@@ -73,11 +74,19 @@ class Aligner:
 
 
 class Pipeline:
-    """Stages wired by signal name, run in dependency order."""
+    """Stages wired by signal name, run in dependency order.
 
-    def __init__(self, stages: Iterable[Stage], sinks: Iterable[Sink] = ()):
+    A stage may return :class:`~pipeline.diagnostics.Diagnostic` items among its chunks (a chain
+    that cannot measure says so): they go to ``on_diagnostic`` (``replay`` prints them and writes
+    them to ``/diagnostics``), or are kept in :attr:`diagnostics` when there is none.
+    """
+
+    def __init__(self, stages: Iterable[Stage], sinks: Iterable[Sink] = (),
+                 on_diagnostic: Callable[[Diagnostic], None] | None = None):
         self.stages = _in_dependency_order(list(stages))
         self.sinks = list(sinks)
+        self.on_diagnostic = on_diagnostic
+        self.diagnostics: list[Diagnostic] = []
         self._readers: dict[str, list[int]] = {}
         for k, st in enumerate(self.stages):
             for name in st.inputs:
@@ -104,6 +113,8 @@ class Pipeline:
         produced: list[Item] = []
         for st in self.stages:
             for item in st.finish():
+                if not isinstance(item, Diagnostic):
+                    produced.append(item)
                 self._route(item, produced, True)
         return produced
 
@@ -118,6 +129,12 @@ class Pipeline:
                 sink.close()
 
     def _route(self, item: Item, produced: list[Item], to_sinks: bool) -> None:
+        if isinstance(item, Diagnostic):
+            if self.on_diagnostic is not None:
+                self.on_diagnostic(item)
+            else:
+                self.diagnostics.append(item)
+            return
         if to_sinks:
             for sink in self.sinks:
                 sink.write(item)
@@ -129,7 +146,8 @@ class Pipeline:
                 batches = [(item,)]
             for batch in batches:
                 for out in st.process(*batch):
-                    produced.append(out)
+                    if not isinstance(out, Diagnostic):
+                        produced.append(out)
                     self._route(out, produced, True)
 
 

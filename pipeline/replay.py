@@ -103,7 +103,7 @@ def replay(recording: str | Path, *, rig: Rig | str | Path | None = None,
     if topics:
         all_sinks = [TopicFilter(s, topics) for s in all_sinks]
         raw_sinks = [TopicFilter(s, topics) for s in raw_sinks]
-    pipe = Pipeline(stages, all_sinks + raw_sinks)
+    pipe = Pipeline(stages, all_sinks + raw_sinks, on_diagnostic=problems.report)
     chain_inputs, inputs = set(pipe.source_signals), pipe.source_signals
     if raw_sinks:  # they also get the recording's other signals (a simulator's truth)
         inputs = tuple(dict.fromkeys([*inputs, *(t for t, s in probe.available.items()

@@ -48,9 +48,12 @@ class Spec:
     length: int | None = None          # a list of exactly this many values
     min_length: int | None = None      # a list of at least this many values
     increasing: bool = False           # a list that increases strictly
+    choices: tuple[str, ...] | None = None   # a string that must be one of these
     default_doc: str = ""              # how a default of None is derived, for the docs
 
     def range_text(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(self.choices)
         lo = f"≥ {self.ge:g}" if self.ge is not None else f"> {self.gt:g}" if self.gt is not None else ""
         hi = f"≤ {self.le:g}" if self.le is not None else f"< {self.lt:g}" if self.lt is not None else ""
         return ", ".join(x for x in (lo, hi) if x)
@@ -64,7 +67,7 @@ class Spec:
 def key(default: Any = REQUIRED, doc: str = "", unit: str = "", **check) -> Any:
     """A settings field: ``default`` (REQUIRED: none), its ``unit``, a one-line ``doc`` and the
     checks of :class:`Spec` (``ge``/``gt``/``le``/``lt``, ``length``, ``min_length``,
-    ``increasing``, ``default_doc``)."""
+    ``increasing``, ``choices``, ``default_doc``)."""
     return dataclasses.field(default=default, metadata={"spec": Spec(doc, unit, **check)})
 
 
@@ -94,6 +97,8 @@ def _value(path: str, v: Any, tp: type, spec: Spec) -> Any:
     if tp is str:
         if not isinstance(v, str) or not v:
             raise SettingsError(path, f"expected a non-empty string, got {v!r}")
+        if spec.choices and v not in spec.choices:
+            raise SettingsError(path, f"{v!r} is not {spec.range_text()}")
         return v
     within = f" {spec.range_text()}" if spec.range_text() else ""
     if tp is int:

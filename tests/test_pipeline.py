@@ -79,3 +79,37 @@ def test_sinks_see_every_intermediate():
     Pipeline(make_graph(), [Sink()]).run([chunk("/a", np.ones(10)), chunk("/b", np.ones(10))],
                                          raw_to_sinks=True)
     assert {"/a", "/b", "/low_a", "/low_b", "/low_a2", "/diff"} <= set(seen) and seen[-1] == "closed"
+
+
+def test_a_stage_says_what_it_cannot_measure():
+    """Diagnostic items among a stage's outputs go to on_diagnostic, never to the sinks."""
+    from pipeline.diagnostics import Diagnostic
+
+    class Says(Stage):
+        inputs, outputs = ("/x",), ("/y",)
+
+        def process(self, c):
+            out = [c.derive(c.samples * 2, signal="/y")]
+            if c.start == 0:
+                out.append(Diagnostic("cannot_measure", "/y", 0, "no line yet"))
+            return out
+
+    class Sink:
+        def __init__(self):
+            self.items = []
+
+        def write(self, item):
+            self.items.append(item)
+
+        def close(self):
+            pass
+
+    said, sink = [], Sink()
+    pipe = Pipeline([Says()], [sink], on_diagnostic=said.append)
+    produced = pipe.push(Chunk("/x", 0, 10.0, np.ones(4)))
+    produced += pipe.push(Chunk("/x", 4, 10.0, np.ones(4)))
+    assert [d.kind for d in said] == ["cannot_measure"]
+    assert all(isinstance(i, Chunk) for i in produced + sink.items) and len(sink.items) == 2
+    quiet = Pipeline([Says()])
+    quiet.push(Chunk("/x", 0, 10.0, np.ones(4)))
+    assert [d.detail for d in quiet.diagnostics] == ["no line yet"]

@@ -41,11 +41,12 @@ class Demo:
     count: int = key(3, "a count", ge=1, le=9)
     name: str | None = key(None, "a name")
     pair: tuple[float, ...] = key((1.0, 2.0), "two values", length=2, ge=0.0, le=5.0)
+    mode: str = key("fast", "a mode", choices=("fast", "slow"))
 
 
 @pytest.mark.parametrize("table, message", [
     ({"rate": 1.0}, "t.rate: unknown key (did you mean rate_hz?)"),
-    ({"zzz": 1.0}, "t.zzz: unknown key (valid keys: count, name, pair, rate_hz)"),
+    ({"zzz": 1.0}, "t.zzz: unknown key (valid keys: count, mode, name, pair, rate_hz)"),
     ({"rate_hz": "fast"}, "t.rate_hz: expected a finite number > 0, ≤ 100, got 'fast'"),
     ({"rate_hz": math.nan}, "t.rate_hz: expected a finite number"),
     ({"rate_hz": 0}, "t.rate_hz: 0 is out of range (expected > 0, ≤ 100)"),
@@ -55,6 +56,7 @@ class Demo:
     ({"pair": [1.0, 9.0]}, "t.pair[1]: 9.0 is out of range"),
     ({"name": ""}, "t.name: expected a non-empty string"),
     ({"a\nb": 1}, 't."a\\nb": unknown key'),
+    ({"mode": "quick"}, "t.mode: 'quick' is not one of fast, slow"),
 ])
 def test_the_validator_names_the_key(table, message):
     with pytest.raises(SettingsError) as e:
