@@ -111,18 +111,19 @@ def test_passage_detector_finds_the_same_passages(clearance):
 def test_blade_numbering_gives_the_same_numbers(clearance, use_opr):
     stages, seen = clearance
     stage = copy.deepcopy(stages["BladeNumbering"])
-    stage.use_opr = use_opr
+    stage.settings["use_opr"] = use_opr
     ev = seen[stage.inputs[0]]
     ref = [o for e in ev for o in stage.process(e)]
     ref_blade = np.concatenate([r.fields["blade"] for r in ref])
     ref_index = np.concatenate([r.fields["index"] for r in ref])
     f = _events(seen, stage.inputs[0])
-    blade, rev, dc, keep = P.clearance.blade_numbering(f, stage.blades, stage.use_opr, stage.offset)
+    blades = int(stage.settings["blades"])
+    blade, rev, dc, keep = P.clearance.blade_numbering(f, blades, use_opr, stage.settings["blade0"])
     assert np.array_equal(f["index"][keep], ref_index)
     numbered = ref_blade >= 0
     assert numbered.mean() > 0.99
     # without the pulse the count starts at another blade: the same numbers up to a rotation
-    shift = (blade[numbered] - ref_blade[numbered]) % stage.blades
+    shift = (blade[numbered] - ref_blade[numbered]) % blades
     assert np.all(shift == (0 if use_opr else shift[0]))
     assert np.allclose(dc, np.concatenate([r.fields["delta_code"] for r in ref]))
 

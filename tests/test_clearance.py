@@ -10,16 +10,17 @@ import pytest
 from pipeline import Chunk, EventChunk, Pipeline
 from pipeline.cli import main
 from pipeline.results import load
-from pipeline.rig import parse_rig
+from pipeline.rig import RigError, dump_rig, parse_rig
 from pipeline.sim.clearance import (ClearanceScenario, calibration_curves, score_passages, simulate,
-                                    held_out_rotors, write)
-from pipeline.sim.eddy_sensor import invert_code
+                                    held_out_rotors, rig_dict, write)
+from pipeline.settings import settings_record
 from pipeline.testing import assert_chunk_invariant
-from stages.clearance import kernels as K
+from stages.clearance import flags as F
 from stages.clearance.chain import build
+from stages.clearance.circuit import invert_code
 from stages.clearance.detect import PassageDetector
 from stages.clearance.estimate import ClearanceEstimator
-from stages.clearance.numbering import BladeNumbering
+from stages.clearance.numbering import NUMBER_SETTINGS, BladeNumbering, new_state, number_kernel
 from stages.clearance.plain import plain_clearance
 from stages.clearance.settings import DetectSettings
 
@@ -153,7 +154,8 @@ def test_numbering_survives_missed_and_doubled_detections():
     extra = [pos[25] + 3.0, pos[31] + 0.5 * period]   # a doubled one and a spurious one mid-gap
     p = np.sort(np.r_[pos[keep], extra])
     nan = np.full(len(p), np.nan)
-    blade, rev, ok = K.number_kernel(p, nan, nan, nan, n_blades, False, 0.5, K.new_numbering_state())
+    by_timing = settings_record(NUMBER_SETTINGS, blades=n_blades, use_opr=False, blade0=0.5)
+    blade, rev, ok = number_kernel(p, nan, nan, nan, by_timing, new_state())
     truth = np.round((p - 1000.0) / period).astype(int)
     assert ok.sum() == len(p) - 2 and not ok[np.searchsorted(p, extra)].any()
     assert np.all(blade[:3] == -1)  # while the blade period is measured
@@ -164,22 +166,22 @@ def test_numbering_survives_missed_and_doubled_detections():
     # with the once-per-revolution pulse half a pitch before blade 0
     ref = 1000.0 - period / 2 + period * n_blades * ((p - 1000.0 + period / 2) // (period * n_blades))
     cnt = 1 + (p - 1000.0 + period / 2) // (period * n_blades)
-    blade, rev, ok = K.number_kernel(p, ref, np.full(len(p), period * n_blades), cnt, n_blades, True, 0.5,
-                                     K.new_numbering_state())
+    by_pulse = settings_record(NUMBER_SETTINGS, blades=n_blades, use_opr=True, blade0=0.5)
+    blade, rev, ok = number_kernel(p, ref, np.full(len(p), period * n_blades), cnt, by_pulse, new_state())
     assert np.array_equal(blade[ok], truth[ok] % n_blades) and np.array_equal(rev[ok], truth[ok] // n_blades)
     # a blade missing from every revolution, and the stream starting across the gap it leaves
     q = 1000.0 + period * np.flatnonzero(np.arange(70) % n_blades != 3)[2:]
     nan = np.full(len(q), np.nan)
-    blade, rev, ok = K.number_kernel(q, nan, nan, nan, n_blades, False, 0.5, K.new_numbering_state())
+    blade, rev, ok = number_kernel(q, nan, nan, nan, by_timing, new_state())
     steps = np.round(np.diff(q) / period).astype(int)
     assert ok.all() and np.all(blade[:3] == -1)
     assert np.array_equal(np.diff(blade + n_blades * rev)[3:], steps[3:])
     assert blade[3] + n_blades * rev[3] == steps[:3].sum()  # numbered from the first blade seen
 
 
-def test_circuit_inversion_kernel_matches_the_model():
+def test_circuit_inversion_is_the_same_on_scalars_and_arrays():
     c = np.array([-100.0, 0.0, 8000.0, 30000.0])
-    assert np.allclose([K.invert_circuit(v, 0.0186, 4.5e5) for v in c], invert_code(c, 0.0186, 4.5e5), rtol=1e-13)
+    assert np.array_equal([invert_code(v, 0.0186, 4.5e5) for v in c], invert_code(c, 0.0186, 4.5e5))
 
 
 def test_outside_the_calibration_clearance_is_nan_and_flagged():
@@ -189,7 +191,7 @@ def test_outside_the_calibration_clearance_is_nan_and_flagged():
     res = columns(out["/clearance/ecs1/passages"])
     assert len(res["index"]) > 50
     assert np.all(np.isnan(res["clearance_mm"]))
-    assert np.all(res["flags"] & K.FLAG_OUT_OF_RANGE)
+    assert np.all(res["flags"] & F.OUT_OF_RANGE)
 
 
 @pytest.mark.parametrize("opr", [True, False])
@@ -269,7 +271,7 @@ def test_untrusted_samples_give_flagged_nan_not_garbage():
     res = columns(out["/clearance/ecs1/passages"])
     sc = score_passages(res, sim.truth, s.blades)
     assert sc.matched >= sc.truth - 2 and sc.slips == 0 and sc.extra == 0
-    fit_failed = (res["flags"] & (K.FLAG_BLADE_FIT | K.FLAG_GAP_FIT)) != 0
+    fit_failed = (res["flags"] & F.NOT_FITTED) != 0
     assert fit_failed.sum() > 20 and np.all(np.isnan(res["clearance_mm"][fit_failed]))
     assert sc.rms_um <= 15.0 and abs(sc.mean_um) <= 5.0
     inputs = {probe.topic: Chunk(probe.topic, 0, s.rate_hz, code[:30000], "code"),
@@ -312,3 +314,13 @@ def test_a_blade_without_tip_is_skipped_without_slips(opr):
     if opr:
         assert 7 not in res["blade"]
     assert sc.rms_um <= 15.0
+
+
+def test_a_calibration_not_invertible_through_the_circuit_is_rejected_with_the_rig():
+    raw = rig_dict(ClearanceScenario(opr=False))
+    # ΔC falls monotonically (300, 200, 100 codes) but Δq = q_II - q_I does not (eq. 5/7, K small)
+    probe = raw["clearance"]["probe"][0]
+    probe.update(circuit_gain_codes=1000.0, ld_over_l0=0.0, calibration={
+        "clearance_mm": [0.3, 0.4, 0.5], "code_blade": [0.0, 500.0, 0.0], "code_gap": [300.0, 700.0, 100.0]})
+    with pytest.raises(RigError, match=r"clearance\.probe\[0\]\.calibration\.code_gap: q_II - q_I"):
+        parse_rig(dump_rig(raw), "bench.toml")

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from pipeline.cli import main
-from pipeline.sim.eddy_sensor import EddySensor, circuit_code, invert_code
+from pipeline.sim.eddy_sensor import EddySensor
+from stages.clearance.circuit import circuit_code, invert_code
 from pipeline.sim.influence import influence_table
 
 

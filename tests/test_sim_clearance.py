@@ -6,7 +6,7 @@ import pytest
 from pipeline.mcap_source import McapSource
 from pipeline.rig import parse_rig
 from pipeline.sim.clearance import ClearanceScenario, simulate, write
-from pipeline.sim.eddy_sensor import invert_code
+from stages.clearance.circuit import invert_code
 
 
 def offline_clearance(sim, use_q: bool):

@@ -6,8 +6,10 @@ import numpy as np
 from scipy import ndimage, signal
 from scipy.interpolate import PchipInterpolator
 
-from stages.clearance import kernels as CK
-from stages.clearance.estimate import TEMPERATURE_RATE_HZ
+from stages.clearance import detect_kernel as DK
+from stages.clearance import flags as F
+from stages.clearance.circuit import invert_code
+from stages.clearance.numbering import PITCH_TOLERANCE
 
 from ..chain_stages import batches
 from ..timing import best_time
@@ -101,8 +103,10 @@ def passage_detector(x, opr, start, *, enter, leave, fit_blade, fit_gap, opr_hi,
     pos = np.where(ok, cc + tv, c)
     code = np.where(ok, c0 - b * tv / 2.0, x[c])
     if shape_p > 0:
-        ok2, pos2, val2 = _dip_fit(x, c, pos, code, a, top[c], shape_p, max(3, int(0.2 * width + 0.5)))
-        ok2 &= ok & (np.abs(pos2 - pos) < 1.0) & (np.abs(val2 - code) < 0.03 * (top[c] - code))
+        half = max(DK.DIP_FIT_MIN_HALF, int(DK.DIP_FIT_FRACTION * width + 0.5))
+        ok2, pos2, val2 = _dip_fit(x, c, pos, code, a, top[c], shape_p, half)
+        ok2 &= ok & (np.abs(pos2 - pos) < DK.DIP_FIT_MAX_SHIFT)
+        ok2 &= np.abs(val2 - code) < DK.DIP_FIT_MAX_CHANGE * (top[c] - code)
         pos, code = np.where(ok2, pos2, pos), np.where(ok2, val2, code)
     mid = 0.5 * (pos[1:] + pos[:-1])
     hg = max(2, int(fit_gap * (period - width) + 0.5))
@@ -130,9 +134,9 @@ def _detector_args(stage, seen):
     st = _set_up(stage, seen)
     x = _joined(stage, seen, 0)
     opr = _joined(stage, seen, 1) if len(stage.inputs) > 1 else np.empty(0)
-    p = st.prm
-    kw = dict(enter=p[0], leave=p[1], fit_blade=p[3], fit_gap=p[4], opr_hi=p[5], opr_lo=p[6],
-              shape_p=p[7], decim=st.decim)
+    p = st.settings
+    kw = dict(enter=p["enter"], leave=p["exit"], fit_blade=p["fit_blade"], fit_gap=p["fit_gap"],
+              opr_hi=p["opr_high"], opr_lo=p["opr_low"], shape_p=p["dip_p"], decim=int(p["decim"]))
     return x, opr, batches(stage, seen)[0][0].start, kw
 
 
@@ -159,7 +163,7 @@ def blade_numbering(f, blades, use_opr, offset):
         t_rev = np.where(np.isnan(f["opr_period"]), blades * pitch, f["opr_period"])
         ph = (pos - f["opr_ref"]) / t_rev * blades - offset
         kk = np.floor(ph + 0.5)
-        keep = ~(np.abs(ph - kk) > 0.25)
+        keep = ~(np.abs(ph - kk) > PITCH_TOLERANCE)
         have = np.isfinite(kk)
         kk = np.where(have, kk, 0).astype(np.int64)
         rev = np.where(have, np.nan_to_num(f["opr_count"]).astype(np.int64) - 1 + kk // blades, -1)
@@ -182,7 +186,8 @@ def blade_numbering(f, blades, use_opr, offset):
 def numbering(stage, seen):
     f, _ = _fields(stage, seen)
     f["index"] = f["index"].astype(np.float64)
-    args = (stage.blades, stage.use_opr, stage.offset)
+    p = stage.settings
+    args = (int(p["blades"]), bool(p["use_opr"]), float(p["blade0"]))
     return len(f["index"]), best_time(lambda: blade_numbering(f, *args), repeat=3, min_time=0.0)
 
 
@@ -191,28 +196,23 @@ def numbering(stage, seen):
 def calibration_points(stage):
     """(Δq, clearance) of the rig's calibration, sorted by Δq: the breakpoints of the stage's
     interpolant (set up from the rig in its constructor) and its values there."""
-    bp, coef, _, _ = stage.cal
+    bp, coef = stage.cal.breaks, stage.cal.coefs
     dx = bp[-1] - bp[-2]
     last = ((coef[0, -1] * dx + coef[1, -1]) * dx + coef[2, -1]) * dx + coef[3, -1]
     return bp, np.append(coef[3], last)
-
-
-def _q(c, d, k):
-    r = np.asarray(c, float) * (1.0 - d) / k
-    return (d - r) / (r - 1.0)
 
 
 def clearance_estimator(f, cal, d, k, blades, revs, decim):
     """Clearance per passage (Δq = mean(q_II) − q_I through the PCHIP inverse), the temperature
     indicator a = q_II + l_II(y) averaged per ``decim`` samples, and per-blade means over blocks
     of ``revs`` revolutions (``bincount``)."""
-    qb, qa = _q(f["gap_before"], d, k), _q(f["gap_after"], d, k)
+    qb, qa = invert_code(f["gap_before"], d, k), invert_code(f["gap_after"], d, k)
     qgap = np.where(np.isnan(qb), qa, np.where(np.isnan(qa), qb, 0.5 * (qb + qa)))
     if cal is None:  # no calibration in the rig: no clearance
         return np.full(len(qgap), np.nan), np.full(0, np.nan), np.full(0, np.nan), np.full(0, np.nan)
     inv, cal_y, cal_lii = cal
-    y = inv(qgap - _q(f["c_blade"], d, k))
-    fit_failed = (f["flags"] & (CK.FLAG_BLADE_FIT | CK.FLAG_GAP_FIT)) != 0
+    y = inv(qgap - invert_code(f["c_blade"], d, k))
+    fit_failed = (f["flags"] & F.NOT_FITTED) != 0
     y[fit_failed] = np.nan
     a = qgap + np.interp(y, cal_y, cal_lii)
     win = f["index"] // decim
@@ -231,14 +231,13 @@ def clearance_estimator(f, cal, d, k, blades, revs, decim):
 
 
 def _estimator_args(stage, seen):
-    f, rate = _fields(stage, seen)
+    f, _ = _fields(stage, seen)
     cal = None
     if stage.cal is not None:
         dq, y = calibration_points(stage)
-        _, _, cal_y, cal_lii = stage.cal
-        cal = (PchipInterpolator(dq, y, extrapolate=False), cal_y, cal_lii)
-    decim = max(1, round(rate / TEMPERATURE_RATE_HZ))
-    return f, (cal, stage.d, stage.k, stage.blades, stage.revs, decim)
+        cal = (PchipInterpolator(dq, y, extrapolate=False), stage.cal.clearance_mm, stage.cal.gap_l)
+    p = _set_up(stage, seen).settings
+    return f, (cal, p["d"], p["k"], int(p["blades"]), int(p["revs_per_block"]), int(p["decim"]))
 
 
 def estimator(stage, seen):

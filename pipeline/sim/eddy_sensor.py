@@ -13,7 +13,8 @@ calibration curves. Inductances are relative to ``L0``:
   ``L_d* = ΔL_y`` at the smallest clearance of the range (seed: ``L_d* ≥ ΔL_ymax``).
 
 The circuit code is eq. 5/7 (exact) or eq. 6/8 (idealised):
-``C = K·(a + d - l)/((1 - d)(1 + a - l))`` and ``C ≈ K·(a + d - l)``.
+``C = K·(a + d - l)/((1 - d)(1 + a - l))`` and ``C ≈ K·(a + d - l)``, from the chain's one home of
+the circuit equations (:mod:`stages.clearance.circuit`).
 
 Default geometry: tails tuned so that the neighbours' influence on ΔC is -10 % at 18 mm pitch
 and -5 % at 30 mm (seed fig. 2), dips at 2.5 mm a tenth of those at 0.5 mm, blade heating of
@@ -29,6 +30,8 @@ import numpy as np
 
 from .. import _numba_cache  # noqa: F401  (before numba)
 from numba import njit
+
+from stages.clearance.circuit import circuit_code, ideal_circuit_code
 
 
 @dataclass(frozen=True)
@@ -103,23 +106,12 @@ class EddySensor:
 
     def code(self, a, l) -> np.ndarray:
         """Exact circuit transfer, eq. 5/7."""
-        return circuit_code(a, l, self.ld_over_l0, self.gain_codes)
+        return circuit_code(np.asarray(a, float), np.asarray(l, float), self.ld_over_l0, self.gain_codes)
 
     def ideal_code(self, a, l) -> np.ndarray:
         """Idealised circuit transfer (fractional factors dropped), eq. 6/8."""
-        return self.gain_codes * (np.asarray(a, float) + self.ld_over_l0 - np.asarray(l, float))
-
-
-def circuit_code(a, l, d: float, k: float):
-    """C = K·(a + d - l)/((1 - d)(1 + a - l)) (seed 001, eq. 5 and 7)."""
-    a, l = np.asarray(a, float), np.asarray(l, float)
-    return k * (a + d - l) / ((1.0 - d) * (1.0 + a - l))
-
-
-def invert_code(c, d: float, k: float):
-    """q = a - l from a code: r = C(1-d)/K, q = (d - r)/(r - 1) (inverse of eq. 5/7)."""
-    r = np.asarray(c, float) * (1.0 - d) / k
-    return (d - r) / (r - 1.0)
+        return ideal_circuit_code(np.asarray(a, float), np.asarray(l, float), self.ld_over_l0,
+                                  self.gain_codes)
 
 
 @njit(cache=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.rig import ProbeRig
-from pipeline.sim.eddy_sensor import invert_code
+from stages.clearance.circuit import invert_code
 
 
 def plain_clearance(code: np.ndarray, index: np.ndarray, probe: ProbeRig, half: int = 3,

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 from pipeline.settings import SettingsError, key
 
+MIN_DIP_PER_GAIN = 1e-4  # default detect_min_dip_codes, per code of K: far below any blade's dip
+
 
 @dataclass(frozen=True, kw_only=True)
 class DetectSettings:
@@ -32,7 +34,9 @@ class DetectSettings:
             raise SettingsError("opr_low_v", f"must be below opr_high_v ({self.opr_low_v} >= {self.opr_high_v})")
 
     def min_dip_codes(self, circuit_gain_codes: float) -> float:
-        return self.detect_min_dip_codes if self.detect_min_dip_codes is not None else 1e-4 * circuit_gain_codes
+        if self.detect_min_dip_codes is not None:
+            return self.detect_min_dip_codes
+        return MIN_DIP_PER_GAIN * circuit_gain_codes
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,0 +1,385 @@
+"""The passage detection kernel: blade passages and gap codes on a probe's code stream, with
+the fits of :mod:`.fits` and the once-per-revolution edges.
+
+The thresholds are relative to the current gap, so a drifting baseline does not move them: a
+blade starts when the code falls ``enter·D`` below the running maximum of the gap (``D``: the
+mean dip depth of the last passages, so dips may shrink tenfold) and ends when it has recovered
+``exit`` of the way from the blade's running minimum back to that gap maximum (hysteresis: one
+detection per passage). Acquisition (at the start, after a gap in the input, or when nothing
+passed for LOST_AFTER_PERIODS blade periods) arms once the code has spanned ``min_span`` codes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipeline import _numba_cache  # noqa: F401  (before numba)
+from numba import njit
+
+from pipeline.settings import state_record
+
+from . import flags as F
+from .fits import SHAPE_STEPS, fit_dip, fit_extremum, fit_value_at
+
+# --- tuning -----------------------------------------------------------------------------------
+LOST_AFTER_PERIODS = 4     # no transition for this many blade periods: back to acquisition
+MIN_FIT_HALF = 2           # parabola fits span at least ±this many samples
+DIP_FIT_FRACTION = 0.2     # the dip-shape fit spans ±this fraction of the blade's width ...
+DIP_FIT_MIN_HALF = 3       # ... and at least ±this many samples
+DIP_FIT_MAX_SHIFT = 1.0    # the shape fit is kept only within this many samples of the parabola ...
+DIP_FIT_MAX_CHANGE = 0.03  # ... and this fraction of the dip depth (else it did not converge)
+DEPTH_GAIN = 0.2           # D follows each fitted dip depth by this fraction (~5 passages)
+PERIOD_LOW, PERIOD_HIGH = 0.6, 1.4  # a blade interval within these multiples of the period ...
+PERIOD_GAIN = 0.05         # ... moves the period by this fraction of the difference (~20 blades)
+PERIOD_RESTARTS = 3        # this many intervals in a row outside them restart the period
+# --- modes ------------------------------------------------------------------------------------
+ACQUIRE, IN_GAP, IN_BLADE = 0, 1, 2
+
+#: settings of :func:`detect_kernel` (from :class:`.settings.DetectSettings`)
+DETECT_SETTINGS = np.dtype([
+    ("enter", np.float64),       # a blade starts this fraction of D below the gap's maximum
+    ("exit", np.float64),        # ... and ends this fraction of the way back to it
+    ("min_span", np.float64),    # codes the input must span to arm the detection
+    ("fit_blade", np.float64),   # half-width of the blade's parabola, fraction of its width
+    ("fit_gap", np.float64),     # half-width of the gap's parabola, fraction of its length
+    ("opr_high", np.float64),    # once-per-revolution TTL: a rising edge above this, V
+    ("opr_low", np.float64),     # ... re-armed below this, V
+    ("use_opr", np.int64),       # 1: the probe has a once-per-revolution channel
+    ("decim", np.int64),         # baseline and threshold every this many samples of the grid
+    ("dip_p", np.float64),       # the dip exponent p; 0: parabola fits only
+    ("dip_table", np.float64, (SHAPE_STEPS + 1,)),  # fits.shape_table(dip_p)
+], align=True)
+
+#: state of :func:`detect_kernel`
+DETECT_STATE = np.dtype([
+    ("mode", np.int64),              # ACQUIRE, IN_GAP or IN_BLADE
+    ("region", np.int64),            # first sample of the current gap or blade
+    ("ext_idx", np.int64),           # sample of the region's extreme so far
+    ("ext_val", np.float64),         # the region's extreme so far: maximum of a gap, minimum of a blade
+    ("top", np.float64),             # acquiring: the maximum so far; in a blade: its gap's maximum
+    ("bottom", np.float64),          # acquiring: the minimum so far
+    ("depth", np.float64),           # D, the mean dip depth
+    ("period", np.float64),          # blade period, samples (0: not measured yet)
+    ("rejects", np.int64),           # blade intervals in a row off the period
+    ("last_pos", np.float64),        # position of the last blade (NaN: none since acquiring)
+    ("last_gap", np.float64),        # code of the last gap (NaN: none)
+    ("gap_flags", np.int64),         # flags of the last gap's fit, for the blade after it
+    ("gap_whole", np.int64),         # 1: the current gap began at a blade's exit
+    ("pending", np.int64),           # 1: a blade waits for the gap after it
+    ("pend_pos", np.float64),        # the waiting blade: position (fitted, absolute index),
+    ("pend_code", np.float64),       # fitted C_I,
+    ("pend_gap", np.float64),        # code of the gap before it,
+    ("pend_flags", np.int64),        # flags,
+    ("pend_opr_ref", np.float64),    # the last once-per-revolution edge before it,
+    ("pend_opr_period", np.float64),  # the revolution period then, samples,
+    ("pend_opr_count", np.float64),  # and the edge's revolution count (NaN: no edge yet)
+    ("opr_prev", np.float64),        # the previous once-per-revolution sample
+    ("opr_high", np.int64),          # 1: the pulse is high (an edge was seen, not yet re-armed)
+    ("edge1", np.float64),           # the last three rising edges, newest first (NaN: none)
+    ("edge2", np.float64),
+    ("edge3", np.float64),
+    ("count1", np.int64),            # revolution counts of edge1 and edge2
+    ("count2", np.int64),
+], align=True)
+
+#: one detected blade passage
+BLADE_EVENT = np.dtype([
+    ("index", np.int64),          # sample nearest the fitted blade centre
+    ("frac", np.float64),         # fitted centre - index, samples
+    ("code", np.float64),         # fitted C_I
+    ("gap_before", np.float64),   # code of the gap before (NaN: none)
+    ("gap_after", np.float64),    # code of the gap after (NaN: none)
+    ("flags", np.int64),          # bits of :mod:`.flags`
+    ("opr_ref", np.float64),      # the last once-per-revolution edge before it (NaN: none)
+    ("opr_period", np.float64),   # the revolution period then, samples (NaN: unknown)
+    ("opr_count", np.float64),    # that edge's revolution count, from 1 (NaN: no edge)
+], align=True)
+#: one gap code (position II)
+GAP_EVENT = np.dtype([("index", np.int64), ("code", np.float64)], align=True)
+#: the detector's levels on the output grid: the state before sample ``index``
+LEVELS = np.dtype([("index", np.int64), ("baseline", np.float64), ("threshold", np.float64)], align=True)
+
+
+def new_state() -> np.void:
+    """The detector's state before any sample."""
+    nan = np.nan
+    return state_record(DETECT_STATE, top=nan, bottom=nan, last_gap=nan, last_pos=nan, pend_gap=nan,
+                        edge1=nan, edge2=nan, edge3=nan)
+
+
+@njit(cache=True)
+def detect_kernel(x, start, opr, jumped, prm, st, ring):
+    """Blade passages, gap codes and the detector's levels on a chunk of a code stream.
+
+    At each blade's exit a parabola over ``±fit_blade·width`` samples around its lowest sample
+    gives C_I, refined by the dip-shape fit when ``dip_p`` is set; at each gap's end a parabola
+    over ``±fit_gap·length`` samples gives the code in the middle of the gap (position II). A
+    blade is emitted with the gap codes on both sides once the gap after it ends; it carries the
+    last once-per-revolution edge before it, the revolution period and the edge's count.
+
+    Parameters
+    ----------
+    x : ndarray
+        Codes of samples ``start, start + 1, ...``; NaN samples (untrusted) are skipped.
+    start : int
+        Global index of ``x[0]``.
+    opr : ndarray
+        Once-per-revolution TTL samples aligned with ``x`` (read only if ``prm["use_opr"]``).
+    jumped : bool
+        ``x`` follows a gap in the input: the waiting blade loses its gap after, and the
+        detection re-acquires.
+    prm : DETECT_SETTINGS record
+    st : DETECT_STATE record
+        Updated: every field.
+    ring : ndarray of float64
+        The last ``len(ring)`` samples (a power of two, longer than a blade and its fit), by
+        global index; updated.
+
+    Returns
+    -------
+    blades : ndarray of BLADE_EVENT
+        The blades whose gap after ended (or was lost) in this chunk.
+    gaps : ndarray of GAP_EVENT
+        The gap codes fitted in this chunk.
+    levels : ndarray of LEVELS
+        The gap maximum the thresholds refer to (baseline) and the current threshold (blade
+        entry in a gap, blade exit in a blade), at each multiple of ``prm["decim"]`` in the chunk.
+    held : int
+        The first sample whose events are not final yet (a blade in progress or waiting for
+        its gap after), or -1.
+    """
+    n = len(x)
+    f_in, f_out, min_span = prm["enter"], prm["exit"], prm["min_span"]
+    opr_hi, opr_lo, use_opr, decim = prm["opr_high"], prm["opr_low"], prm["use_opr"], prm["decim"]
+    mask = len(ring) - 1
+    blades = np.empty(n // 2 + 2, BLADE_EVENT)
+    gaps = np.empty(n // 2 + 2, GAP_EVENT)
+    next_level = ((start + decim - 1) // decim) * decim
+    n_levels = 0 if next_level >= start + n else (start + n - 1 - next_level) // decim + 1
+    levels = np.empty(n_levels, LEVELS)
+    work = (np.empty((4, 4)), np.empty(4))
+    nb = 0
+    ng = 0
+    nl = 0
+    if jumped:
+        nb = _lose_track(blades, nb, st, float(x[0]))
+    # the fields the loop reads at every sample, as locals (stored back after it, and before a
+    # helper that reads them)
+    mode, region, ext_idx, ext_val = st["mode"], st["region"], st["ext_idx"], st["ext_val"]
+    top, bottom, depth, period = st["top"], st["bottom"], st["depth"], st["period"]
+    opr_prev = st["opr_prev"]
+    for k in range(n):
+        i = start + k
+        v = float(x[k])
+        ring[i & mask] = v
+        if i == next_level:  # the state before sample i, on the global grid
+            next_level += decim
+            lv = levels[nl]
+            lv["index"] = i
+            lv["baseline"] = ext_val if mode == IN_GAP else top
+            if mode == IN_GAP:
+                lv["threshold"] = ext_val - f_in * depth
+            elif mode == IN_BLADE:
+                lv["threshold"] = ext_val + f_out * (top - ext_val)
+            else:
+                lv["threshold"] = bottom + f_in * (top - bottom)
+            nl += 1
+        if use_opr:
+            o = float(opr[k])
+            if (o > opr_hi and st["opr_high"] == 0) or (o < opr_lo and st["opr_high"] == 1):
+                _opr_edge(st, prm, o, opr_prev, i)
+            if o == o:
+                opr_prev = o
+        if v != v:  # an untrusted sample (NaN from the source's checks): no state update
+            continue
+        if mode == ACQUIRE:
+            if top != top:
+                top = v
+                bottom = v
+            top = max(top, v)
+            bottom = min(bottom, v)
+            span = top - bottom
+            if span > min_span and v > bottom + f_out * span:
+                depth = span
+                mode, region, ext_idx, ext_val = IN_GAP, i, i, v
+                st["gap_whole"] = 0
+        elif mode == IN_GAP:
+            if v > ext_val:
+                ext_val = v
+                ext_idx = i
+            if period > 0 and i - region > LOST_AFTER_PERIODS * period:
+                nb = _lose_track(blades, nb, st, v)
+                mode, top, bottom = ACQUIRE, v, v
+            elif v < ext_val - f_in * depth:  # the gap ends, a blade begins
+                gap_code = np.nan
+                gap_flags = 0
+                if st["gap_whole"]:
+                    g = gaps[ng]
+                    middle = st["last_pos"] + 0.5 * period if period > 0 else np.nan
+                    g["index"], gap_code, gap_flags = _gap_code(ring, prm, i, region, ext_idx, ext_val,
+                                                                middle)
+                    g["code"] = gap_code
+                    ng += 1
+                if st["pending"]:
+                    extra = gap_flags if gap_code == gap_code else gap_flags | F.NO_GAP_AFTER
+                    nb = _emit_blade(blades, nb, st, gap_code, extra)
+                    st["pending"] = 0
+                st["last_gap"] = gap_code
+                st["gap_flags"] = gap_flags
+                top = ext_val
+                mode, region, ext_idx, ext_val = IN_BLADE, i, i, v
+        else:  # IN_BLADE
+            if v < ext_val:
+                ext_val = v
+                ext_idx = i
+            if period > 0 and i - region > LOST_AFTER_PERIODS * period:
+                nb = _lose_track(blades, nb, st, v)
+                mode, top, bottom = ACQUIRE, v, v
+            elif v > ext_val + f_out * (top - ext_val):  # the blade ends, a gap begins
+                st["region"], st["ext_idx"], st["ext_val"], st["top"] = region, ext_idx, ext_val, top
+                st["depth"], st["period"] = depth, period
+                _blade_exit(ring, st, prm, i, work)
+                depth, period = st["depth"], st["period"]
+                mode, region, ext_idx, ext_val = IN_GAP, i, i, v
+                st["gap_whole"] = 1
+    st["mode"], st["region"], st["ext_idx"], st["ext_val"] = mode, region, ext_idx, ext_val
+    st["top"], st["bottom"], st["depth"], st["period"] = top, bottom, depth, period
+    st["opr_prev"] = opr_prev
+    held = -1
+    if mode == IN_BLADE:
+        held = region
+    if st["pending"]:
+        p = math.floor(st["pend_pos"] + 0.5)
+        held = p if held < 0 else min(held, p)
+    return blades[:nb], gaps[:ng], levels[:nl], held
+
+
+@njit(cache=True, inline="always")
+def _gap_code(ring, prm, i, region, c, c_code, middle):
+    """(index, code, flags) of the gap from sample ``region`` to ``i`` (its highest sample
+    ``c``, of code ``c_code``): the code at its ``middle`` (the previous blade + half a period;
+    NaN: unknown), not its extreme, where the fit there fits in the gap: a drifting baseline
+    tilts the flat gap and moves its extreme, not the code at its centre (position II). Else the
+    fitted maximum, else the highest sample (flagged GAP_FIT)."""
+    h = max(MIN_FIT_HALF, int(prm["fit_gap"] * (i - region) + 0.5))
+    if region + h <= middle <= i - 1 - h:
+        cm = int(middle + 0.5)
+        code = fit_value_at(ring, cm - h, cm + h, middle)
+        pos = middle
+        ok = code == code
+    else:
+        lo = max(c - h, region, i - len(ring) + 1)
+        hi = min(c + h, i - 1)
+        ok, pos, code, _ = fit_extremum(ring, lo, hi, c, c_code, -1.0)
+    flags = 0
+    if not ok:
+        flags = F.GAP_FIT
+        pos, code = float(c), c_code
+    return math.floor(pos + 0.5), code, flags
+
+
+@njit(cache=True, inline="always")
+def _blade_exit(ring, st, prm, i, work):
+    """The blade that ends before sample ``i``: its fitted C_I and position wait (``pending``)
+    for the gap after it; the dip depth D and the blade period follow it."""
+    c = st["ext_idx"]
+    width = i - st["region"]
+    h = max(MIN_FIT_HALF, int(prm["fit_blade"] * width + 0.5))
+    lo = max(c - h, st["region"], i - len(ring) + 1)
+    hi = min(c + h, i)
+    ok, pos, code, curvature = fit_extremum(ring, lo, hi, c, st["ext_val"], 1.0)
+    if ok and prm["dip_p"] > 0.0:
+        hd = max(DIP_FIT_MIN_HALF, int(DIP_FIT_FRACTION * width + 0.5))
+        ok2, pos2, code2 = fit_dip(ring, max(c - hd, st["region"], i - len(ring) + 1), min(c + hd, i),
+                                   (pos, code, curvature), st["top"], prm["dip_p"], prm["dip_table"], work)
+        near = abs(pos2 - pos) < DIP_FIT_MAX_SHIFT
+        if ok2 and near and abs(code2 - code) < DIP_FIT_MAX_CHANGE * (st["top"] - code):
+            pos, code = pos2, code2
+    flags = st["gap_flags"]
+    if not ok:
+        flags |= F.BLADE_FIT
+    if st["last_gap"] != st["last_gap"]:
+        flags |= F.NO_GAP_BEFORE
+    st["pend_code"] = code
+    st["pend_pos"] = pos
+    st["pend_gap"] = st["last_gap"]
+    st["pend_flags"] = flags
+    # the last once-per-revolution edge before the blade
+    if st["edge1"] == st["edge1"] and st["edge1"] <= pos:
+        ref, t_rev, count = st["edge1"], st["edge1"] - st["edge2"], float(st["count1"])
+    elif st["edge2"] == st["edge2"]:
+        ref, t_rev, count = st["edge2"], st["edge2"] - st["edge3"], float(st["count2"])
+    else:
+        ref, t_rev, count = np.nan, np.nan, np.nan
+    st["pend_opr_ref"], st["pend_opr_period"], st["pend_opr_count"] = ref, t_rev, count
+    st["pending"] = 1
+    if ok:
+        st["depth"] += DEPTH_GAIN * (st["top"] - code - st["depth"])
+    if st["last_pos"] == st["last_pos"]:
+        dt = pos - st["last_pos"]
+        if PERIOD_LOW * st["period"] < dt < PERIOD_HIGH * st["period"]:
+            st["period"] += PERIOD_GAIN * (dt - st["period"])
+            st["rejects"] = 0
+        else:  # a missed or doubled blade, or a wrong start: PERIOD_RESTARTS in a row restart it
+            st["rejects"] += 1
+            if st["period"] <= 0 or st["rejects"] >= PERIOD_RESTARTS:
+                st["period"] = dt
+                st["rejects"] = 0
+    st["last_pos"] = pos
+
+
+@njit(cache=True)
+def _opr_edge(st, prm, o, prev, i):
+    """A once-per-revolution transition at sample ``i`` (value ``o``, ``prev`` before it): a
+    rising edge (sub-sample position, at the mid level) and its count, or the fall that
+    re-arms it.
+
+    The count advances by the number of revolutions since the last edge (by timing), so edges
+    lost in a gap of the input do not shift the revolution numbers.
+    """
+    if st["opr_high"] == 0 and o > prm["opr_high"]:
+        mid = 0.5 * (prm["opr_high"] + prm["opr_low"])
+        pos = i - 1 + (mid - prev) / (o - prev) if prev < mid else float(i)
+        count = 1
+        if st["edge1"] == st["edge1"] and st["edge2"] == st["edge2"]:
+            count = max(1, math.floor((pos - st["edge1"]) / (st["edge1"] - st["edge2"]) + 0.5))
+        st["edge3"], st["edge2"], st["edge1"] = st["edge2"], st["edge1"], pos
+        st["count2"] = st["count1"]
+        st["count1"] = (st["count2"] if st["edge2"] == st["edge2"] else 0) + count
+        st["opr_high"] = 1
+    elif st["opr_high"] == 1 and o < prm["opr_low"]:
+        st["opr_high"] = 0
+
+
+@njit(cache=True)
+def _lose_track(blades, nb, st, v):
+    """Back to acquisition at code ``v``: the waiting blade is emitted without its gap after;
+    returns the new number of blades."""
+    if st["pending"]:
+        nb = _emit_blade(blades, nb, st, np.nan, F.NO_GAP_AFTER)
+        st["pending"] = 0
+    st["mode"] = ACQUIRE
+    st["top"] = v
+    st["bottom"] = v
+    st["last_gap"] = np.nan
+    st["last_pos"] = np.nan
+    return nb
+
+
+@njit(cache=True)
+def _emit_blade(blades, nb, st, gap_after, extra_flags):
+    """Write the waiting blade as ``blades[nb]``; returns ``nb + 1``."""
+    b = blades[nb]
+    pos = st["pend_pos"]
+    b["index"] = math.floor(pos + 0.5)
+    b["frac"] = pos - b["index"]
+    b["code"] = st["pend_code"]
+    b["gap_before"] = st["pend_gap"]
+    b["gap_after"] = gap_after
+    b["flags"] = st["pend_flags"] | extra_flags
+    b["opr_ref"] = st["pend_opr_ref"]
+    b["opr_period"] = st["pend_opr_period"]
+    b["opr_count"] = st["pend_opr_count"]
+    return nb + 1
