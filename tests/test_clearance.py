@@ -7,6 +7,7 @@ magnitudes, with the sensor temperature moving a from 0 to 0.05 during each reco
 import numpy as np
 import pytest
 
+from benchmarks.clearance_plain import plain_clearance
 from pipeline import Chunk, EventChunk, Pipeline
 from pipeline.cli import main
 from pipeline.results import load
@@ -21,7 +22,6 @@ from stages.clearance.circuit import invert_code
 from stages.clearance.detect import PassageDetector
 from stages.clearance.estimate import ClearanceEstimator
 from stages.clearance.numbering import NUMBER_SETTINGS, BladeNumbering, new_state, number_kernel
-from stages.clearance.plain import plain_clearance
 from stages.clearance.settings import DetectSettings
 
 ROTORS = {seed: kw for seed, kw in held_out_rotors().items() if seed <= 305}  # blade passing 3.6-20 kHz, 0.5-2 MHz

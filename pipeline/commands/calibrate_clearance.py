@@ -18,15 +18,30 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    import copy
+    import sys
+
+    from ..chains import spec
     from ..errors import UserError
     from ..mcap_source import McapSource
     from ..replay import recording_rig
-    from stages.clearance.calibrate import calibrated_rig
+    from ..rig import dump_rig, parse_rig
 
     if not args.recording.exists():
         raise UserError(f"{args.recording}: no such file")
     rig = recording_rig(McapSource(args.recording), args.rig)
     if not rig.probes:
         raise UserError("the rig has no [[clearance.probe]] to calibrate")
-    args.out.write_text(calibrated_rig(rig, args.recording, args.probe))
+    chosen = [p for p in rig.probes if args.probe is None or p.name in args.probe]
+    if not chosen:
+        raise UserError(f"no clearance probe {args.probe} in the rig")
+    raw = copy.deepcopy(rig.raw)
+    tables = {t.get("name"): t for t in raw["clearance"]["probe"]}
+    for probe in chosen:
+        updates, line = spec("clearance").calibrate(probe, args.recording, {})
+        tables[probe.name].update(updates)
+        print(line, file=sys.stderr)
+    text = dump_rig(raw)
+    parse_rig(text, "calibrated rig")  # the result must be a valid rig
+    args.out.write_text(text)
     return 0

@@ -27,6 +27,11 @@ def _check(probe: ProbeRig) -> None:
                             "transfer) is not monotone in clearance_mm")
 
 
+def _calibrate(probe: ProbeRig, recording, options: dict) -> tuple[dict, str]:
+    from .calibrate import calibrate
+    return calibrate(probe, recording, options)
+
+
 CHAIN = ChainSpec(
     name="clearance", table="clearance.probe",
     settings={"": (ProbeRig, DetectSettings, NumberingSettings, EstimateSettings),
@@ -39,4 +44,5 @@ CHAIN = ChainSpec(
                         f"d {p.ld_over_l0:g}, "
                         f"{'calibrated' if p.calibration is not None else 'no calibration'}"
                         + (f", once-per-rev {p.opr_topic}" if p.opr_topic else "")),
-    check=_check)
+    check=_check,
+    calibrate=_calibrate)

@@ -7,11 +7,11 @@ C_II of the passages inside it (a margin at both ends excluded). The calibration
 well-sampled dips also give the exponent ``p`` of the dip shape ``(1 + (z/w)²)^-p``
 (``dip_shape_exponent``), which lets the chain fit the bottom of dips that span only a few
 samples at speed.
+
+:func:`calibrate` is the chain's ``CHAIN.calibrate``: the new values of a probe's table.
 """
 
 from __future__ import annotations
-
-import copy
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -19,14 +19,20 @@ from scipy.optimize import least_squares
 from pipeline import Chunk, EventChunk, Pipeline
 from pipeline.errors import UserError
 from pipeline.mcap_source import McapSource
-from pipeline.rig import ProbeRig, Rig, dump_rig, parse_rig
+from pipeline.rig import ProbeRig
 
 from .detect import PassageDetector
 from .numbering import BladeNumbering
 
 SETPOINT_TOPIC = "/calibration/clearance_mm"
-MARGIN = 0.1          # fraction of each plateau left out at both ends
-MIN_PASSAGES = 5
+MARGIN = 0.1          # fraction of each plateau left out at both ends (the device settling)
+MIN_PASSAGES = 5      # a plateau with fewer passages inside its margins gives no point
+DIP_FITS = 60         # dips fitted for the exponent, spread over the recording
+DIP_LEVEL = 0.4       # each fitted over the part deeper than this fraction of its depth ...
+DIP_MIN_SAMPLES = 13  # ... if that part has at least this many samples (else skipped)
+MIN_DIP_FITS = 5      # fewer successful fits: no exponent
+P_START, P_BOUNDS = 1.0, (0.1, 10.0)   # the exponent's start and bounds in each fit
+W_MIN = 1e-3          # samples: the dip's width W stays positive in each fit
 
 
 def plateaus(setpoint: np.ndarray, rate_hz: float, start: int) -> list[tuple[float, float, float]]:
@@ -46,21 +52,21 @@ def plateaus(setpoint: np.ndarray, rate_hz: float, start: int) -> list[tuple[flo
     return out
 
 
-def dip_exponent(code: np.ndarray, start: int, index: np.ndarray, blade: np.ndarray, gap: np.ndarray,
-                 most: int = 60) -> float:
-    """Median exponent p of up to ``most`` dips, each fitted by least squares over the part of
-    it deeper than 40 % of its depth: ``B + B1·t - A·(1 + ((t - t0)/W)²)^-p``."""
+def dip_exponent(code: np.ndarray, start: int, index: np.ndarray, blade: np.ndarray,
+                 gap: np.ndarray) -> float:
+    """Median exponent p of up to DIP_FITS dips, each fitted by least squares over the part of
+    it deeper than DIP_LEVEL of its depth: ``B + B1·t - A·(1 + ((t - t0)/W)²)^-p``."""
     ps = []
     pick = np.flatnonzero(np.isfinite(gap))
-    for e in pick[np.linspace(0, len(pick) - 1, min(most, len(pick))).astype(int)] if len(pick) else []:
+    for e in pick[np.linspace(0, len(pick) - 1, min(DIP_FITS, len(pick))).astype(int)] if len(pick) else []:
         c, depth = index[e] - start, gap[e] - blade[e]
         lo, hi = c, c
-        level = gap[e] - 0.4 * depth
+        level = gap[e] - DIP_LEVEL * depth
         while lo > 0 and code[lo - 1] < level:
             lo -= 1
         while hi < len(code) - 1 and code[hi + 1] < level:
             hi += 1
-        if hi - lo < 12:
+        if hi - lo + 1 < DIP_MIN_SAMPLES:
             continue
         t = np.arange(lo, hi + 1, dtype=float) - c
         y = code[lo:hi + 1].astype(float)
@@ -70,20 +76,23 @@ def dip_exponent(code: np.ndarray, start: int, index: np.ndarray, blade: np.ndar
             b, b1, a, t0, w, p = v
             return b + b1 * t - a * (1 + ((t - t0) / w) ** 2) ** (-p)
 
-        fit = least_squares(lambda v: model(v) - y, [gap[e], 0.0, depth, 0.0, half, 1.0],
-                            bounds=([-np.inf, -np.inf, 0, -half, 1e-3, 0.1], [np.inf, np.inf, np.inf, half, np.inf, 10]))
+        fit = least_squares(lambda v: model(v) - y, [gap[e], 0.0, depth, 0.0, half, P_START],
+                            bounds=([-np.inf, -np.inf, 0, -half, W_MIN, P_BOUNDS[0]],
+                                    [np.inf, np.inf, np.inf, half, np.inf, P_BOUNDS[1]]))
         if fit.success:
             ps.append(fit.x[5])
-    if len(ps) < 5:
+    if len(ps) < MIN_DIP_FITS:
         raise UserError("too few well-sampled dips to measure the dip shape")
     return float(np.median(ps))
 
 
-def measure_curves(recording, probe: ProbeRig) -> tuple[dict[str, list[float]], float]:
-    """The calibration table of ``probe`` measured from ``recording`` (and its dip exponent)."""
+def measure_curves(recording, probe: ProbeRig, start_s: float | None = None,
+                   end_s: float | None = None) -> tuple[dict[str, list[float]], float]:
+    """The calibration table of ``probe`` measured from ``recording`` (between ``start_s`` and
+    ``end_s``, if given) and its dip exponent."""
     pipe = Pipeline([PassageDetector(probe), BladeNumbering(probe)])
     topics = [probe.topic] + ([probe.opr_topic] if probe.opr_topic else []) + [SETPOINT_TOPIC]
-    src = McapSource(recording, topics=topics)
+    src = McapSource(recording, topics=topics, start_s=start_s, end_s=end_s)
     sp: list[Chunk] = []
     ev: list[EventChunk] = []
     code: list[Chunk] = []
@@ -126,16 +135,14 @@ def measure_curves(recording, probe: ProbeRig) -> tuple[dict[str, list[float]], 
             "code_gap": [round(float(np.mean([p_[1] for p_ in points[y]])), 3) for y in ys]}, round(p, 4)
 
 
-def calibrated_rig(rig: Rig, recording, names: list[str] | None = None) -> str:
-    """Rig TOML with the calibration tables of the named probes (default: all) measured anew."""
-    raw = copy.deepcopy(rig.raw)
-    tables = raw.get("clearance", {}).get("probe", [])
-    chosen = [p for p in rig.probes if names is None or p.name in names]
-    if not chosen:
-        raise UserError(f"no clearance probe {names} in the rig")
-    for probe in chosen:
-        table = next(t for t in tables if t.get("name") == probe.name)
-        table["calibration"], table["dip_shape_exponent"] = measure_curves(recording, probe)
-    text = dump_rig(raw)
-    parse_rig(text, "calibrated rig")  # the result must be a valid rig
-    return text
+def calibrate(probe: ProbeRig, recording, options: dict) -> tuple[dict, str]:
+    """The new ``calibration`` table and ``dip_shape_exponent`` of ``probe`` measured from the
+    calibration ``recording``, and a line saying what was measured (``CHAIN.calibrate``).
+
+    ``options``: ``start_s``, ``end_s`` limit the recording, if given.
+    """
+    table, p = measure_curves(recording, probe, options.get("start_s"), options.get("end_s"))
+    y = table["clearance_mm"]
+    line = (f"probe {probe.name}: calibration of {len(y)} set-points, {y[0]:g}-{y[-1]:g} mm; "
+            f"dip_shape_exponent = {p:g}")
+    return {"calibration": table, "dip_shape_exponent": p}, line

@@ -1,4 +1,5 @@
-"""The plain method, for comparison only: raw sample extremes and the plain code difference.
+"""The plain method of reading clearance, for the accuracy comparison of docs/clearance.md only:
+raw sample extremes and the plain code difference.
 
 C_I = the lowest sample within ±``half`` samples of each detected passage, C_II = the highest
 sample between consecutive passages, ΔC = mean of the two adjacent C_II - C_I (eq. 9), and the

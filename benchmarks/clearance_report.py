@@ -1,4 +1,4 @@
-"""The numbers and figures of docs/clearance.md: ``python -m stages.clearance.report [--img DIR]``.
+"""The numbers and figures of docs/clearance.md: ``python -m benchmarks.clearance_report [--img DIR]``.
 
 Accuracy of the chain against the simulator's truth next to the plain method, on the test
 rotors (seeds never used in tuning), and the chain's speed on one core with every intermediate
@@ -18,9 +18,9 @@ from pipeline import Chunk, EventChunk, Pipeline
 from pipeline.mcap_sink import McapSink
 from pipeline.rig import parse_rig
 from pipeline.sim.clearance import ClearanceScenario, score_passages, simulate, held_out_rotors
+from stages.clearance.chain import build
 
-from .chain import build
-from .plain import plain_clearance
+from .clearance_plain import plain_clearance
 
 ROTORS = held_out_rotors()  # the rotors of tests/test_clearance.py (never used in tuning), plus two more
 
