@@ -194,18 +194,7 @@ def detect_kernel(x, start, opr, jumped, prm, st, ring):
                 opr_prev = o
         if v != v:  # an untrusted sample (NaN from the source's checks): no state update
             continue
-        if mode == ACQUIRE:
-            if top != top:
-                top = v
-                bottom = v
-            top = max(top, v)
-            bottom = min(bottom, v)
-            span = top - bottom
-            if span > min_span and v > bottom + f_out * span:
-                depth = span
-                mode, region, ext_idx, ext_val = IN_GAP, i, i, v
-                st["gap_whole"] = 0
-        elif mode == IN_GAP:
+        if mode == IN_GAP:
             if v > ext_val:
                 ext_val = v
                 ext_idx = i
@@ -230,7 +219,7 @@ def detect_kernel(x, start, opr, jumped, prm, st, ring):
                 st["gap_flags"] = gap_flags
                 top = ext_val
                 mode, region, ext_idx, ext_val = IN_BLADE, i, i, v
-        else:  # IN_BLADE
+        elif mode == IN_BLADE:
             if v < ext_val:
                 ext_val = v
                 ext_idx = i
@@ -244,6 +233,17 @@ def detect_kernel(x, start, opr, jumped, prm, st, ring):
                 depth, period = st["depth"], st["period"]
                 mode, region, ext_idx, ext_val = IN_GAP, i, i, v
                 st["gap_whole"] = 1
+        else:  # ACQUIRE
+            if top != top:
+                top = v
+                bottom = v
+            top = max(top, v)
+            bottom = min(bottom, v)
+            span = top - bottom
+            if span > min_span and v > bottom + f_out * span:
+                depth = span
+                mode, region, ext_idx, ext_val = IN_GAP, i, i, v
+                st["gap_whole"] = 0
     st["mode"], st["region"], st["ext_idx"], st["ext_val"] = mode, region, ext_idx, ext_val
     st["top"], st["bottom"], st["depth"], st["period"] = top, bottom, depth, period
     st["opr_prev"] = opr_prev
@@ -373,8 +373,9 @@ def _emit_blade(blades, nb, st, gap_after, extra_flags):
     """Write the waiting blade as ``blades[nb]``; returns ``nb + 1``."""
     b = blades[nb]
     pos = st["pend_pos"]
-    b["index"] = math.floor(pos + 0.5)
-    b["frac"] = pos - b["index"]
+    index = math.floor(pos + 0.5)
+    b["index"] = index
+    b["frac"] = pos - index
     b["code"] = st["pend_code"]
     b["gap_before"] = st["pend_gap"]
     b["gap_after"] = gap_after
