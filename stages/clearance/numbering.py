@@ -16,9 +16,9 @@ from pipeline.settings import settings_record, state_record
 from . import flags as F
 from .settings import NumberingSettings
 
-WARMUP = 4             # passages that measure the first blade period (the first WARMUP - 1 unnumbered)
+WARMUP = 4              # passages whose three intervals give the first blade period (their median)
 PITCH_TOLERANCE = 0.25  # a passage further than this (pitches) off the blade positions is spurious
-RESTART_AFTER = 3      # this many spurious steps in a row mean the period itself was wrong
+RESTART_AFTER = 3       # this many spurious steps in a row mean the period itself was wrong
 
 #: settings of :func:`number_kernel` (from the rig and :class:`.settings.NumberingSettings`)
 NUMBER_SETTINGS = np.dtype([
@@ -31,7 +31,7 @@ NUMBER_SETTINGS = np.dtype([
 NUMBER_STATE = np.dtype([
     ("seen", np.int64),                     # passages seen, up to WARMUP
     ("first", np.float64, (WARMUP,)),       # positions of the first WARMUP passages
-    ("last_pos", np.float64),               # position of the last numbered passage
+    ("last_pos", np.float64),               # position of the last passage kept
     ("period", np.float64),                 # T_blade, samples (0: not measured yet)
     ("blade", np.int64),                    # blade and revolution of the last numbered passage
     ("revolution", np.int64),               # (-1: none yet)
