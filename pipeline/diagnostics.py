@@ -92,6 +92,10 @@ class Diagnostic:
 
 Report = Callable[[Diagnostic], None]
 
+#: problems of one kind on one topic starting within this of the open one's end are merged: a
+#: clipped carrier is one problem per clipped stretch, not one per clipped peak
+MERGE_NS = NS_PER_S // 10
+
 
 class Coalescer:
     """Merges problems of one kind on one topic that start within ``merge_ns`` of the open one's end.
@@ -101,7 +105,7 @@ class Coalescer:
     the detail line of a merged problem.
     """
 
-    def __init__(self, report: Report, merge_ns: int = NS_PER_S // 10):
+    def __init__(self, report: Report, merge_ns: int = MERGE_NS):
         self.report, self.merge_ns = report, merge_ns
         self._open: dict[tuple[str, str], list] = {}
 
@@ -118,6 +122,13 @@ class Coalescer:
         if cur is not None:
             self._emit(key, cur)
         self._open[key] = [t_ns, t_ns + duration_ns, 1, samples, describe]
+
+    def note(self, kind: str, topic: str, t_ns: int, detail: str, duration_ns: int = 0,
+             samples: int = 0) -> None:
+        """:meth:`add` with the usual detail: ``detail`` alone, or how often, then the last one."""
+        def describe(n, m, d, detail=detail):
+            return detail if n == 1 else f"{n} times over {d:.3f} s ({m} samples), the last: {detail}"
+        self.add(kind, topic, t_ns, duration_ns, samples, describe)
 
     def expire(self, now_ns: int) -> None:
         """Report the open problems that ended more than ``merge_ns`` before ``now_ns``."""

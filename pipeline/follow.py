@@ -3,10 +3,11 @@
 :class:`FollowSource` reads a bench logger's growing MCAP record by record, waiting for each new
 one, until the data section ends (the logger wrote its summary and footer) or the file stops
 growing for ``timeout_s``. Decoding and re-cutting into processing chunks on the global grid are
-:class:`pipeline.mcap_source.McapSource`'s own (``_samples``/``_events``/``_flush``), so a
-followed recording yields exactly the chunks of the finished file. The origin (sample index 0) is
-the earliest message time of the first chunk record (or the first message outside chunks): equal
-to the finished file's origin whenever the logger writes in time order, as loggers do.
+those of a finished file (:class:`pipeline.rechunk.Rechunker`, which
+:class:`pipeline.mcap_source.McapSource` uses too), so a followed recording yields exactly the
+chunks of the finished file. The origin (sample index 0) is the earliest message time of the
+first chunk record (or the first message outside chunks): equal to the finished file's origin
+whenever the logger writes in time order, as loggers do.
 
 :func:`paced` delays a chunk stream so that it runs no faster than the recording.
 """
@@ -26,15 +27,20 @@ from mcap.stream_reader import breakup_chunk
 
 from .chunk import Chunk, EventChunk
 from .diagnostics import Coalescer, Diagnostic
-from .mcap_source import McapSource, RecordingError
+from .mcap_records import MAGIC, RECORD_HEADER
+from .mcap_source import McapSource, RecordingError, RecordingReader
 from .proto import BLADE_PASSAGES, SAMPLE_CHUNK
-from .quality import QualityConfig
+from .rechunk import Rechunker
 
-MAGIC = b"\x89MCAP0\r\n"
-_RECORD_HEADER = 9  # opcode (1) + length (8)
+#: how long to wait for a logger that stopped writing (its file no longer grows) before ending
+FOLLOW_TIMEOUT_S = 10.0
+#: how often a growing file is looked at for new records (a live viewer sees them this late)
+POLL_S = 0.05
+#: how often ``wait_for_data`` looks for the first message
+DATA_POLL_S = 0.2
 
 
-def wait_for_file(path: Path, timeout_s: float, poll_s: float = 0.05) -> None:
+def wait_for_file(path: Path, timeout_s: float, poll_s: float = POLL_S) -> None:
     """Wait until ``path`` exists and starts with the MCAP magic (a logger may not have begun)."""
     deadline = time.monotonic() + timeout_s
     while True:
@@ -52,38 +58,39 @@ def wait_for_file(path: Path, timeout_s: float, poll_s: float = 0.05) -> None:
         time.sleep(poll_s)
 
 
-class FollowSource(McapSource):
+class FollowSource(RecordingReader):
     """Iterate the chunks of a growing recording as they are written (see the module docstring).
 
-    ``topics=None`` follows every SampleChunk/BladePassages channel; a requested topic that never
-    appears is an error when the recording ends. ``stop`` (a callable) ends following early.
+    Parameters
+    ----------
+    path : str or Path
+        The recording; it may not exist yet (waited for up to ``timeout_s``).
+    topics : iterable of str, optional
+        The channels to follow; None: every SampleChunk/BladePassages channel. A requested
+        channel that never appears is a :class:`RecordingError` when the recording ends.
+    chunk_ms, on_gap, on_problem, quality
+        As for :class:`pipeline.mcap_source.McapSource`.
+    timeout_s : float
+        Stop after this long without growth (a logger that died).
+    poll_s : float
+        How often the file is looked at for new records.
+    stop : callable, optional
+        Following ends early when it returns True (checked between records).
     """
 
     def __init__(self, path: str | Path, topics=None, *, chunk_ms: float | None = None,
                  on_gap: Callable[[str, int, int], None] | None = None,
                  on_problem: Callable[[Diagnostic], None] | None = None,
-                 quality: bool | Iterable[str] = False, timeout_s: float = 10.0,
-                 poll_s: float = 0.05, stop: Callable[[], bool] | None = None):
-        # McapSource.__init__ reads a summary the growing file does not have yet: set up the
-        # state its per-channel methods use here instead.
-        self.path = Path(path)
-        self.topics = None if topics is None else list(topics)
-        self.start_s = self.end_s = None
-        self.chunk_ms, self.on_gap, self.on_problem = chunk_ms, on_gap, on_problem
-        self.quality, self.quality_config = quality, QualityConfig()
-        self.diagnostics = []
-        self._coalesce, self._checks = Coalescer(self._report), {}
+                 quality: bool | Iterable[str] = False, timeout_s: float = FOLLOW_TIMEOUT_S,
+                 poll_s: float = POLL_S, stop: Callable[[], bool] | None = None):
+        super().__init__(path, topics, on_problem)
+        self.chunk_ms, self.on_gap, self.quality = chunk_ms, on_gap, quality
         self.timeout_s, self.poll_s, self.stop = timeout_s, poll_s, stop
-        self.channels = {}
-        self.available: dict[str, str] = {}
-        self.attachments: dict[str, bytes] = {}
-        self.metadata: dict[str, dict[str, str]] = {}
-        self.summary = None
-        self.origin_ns: int | None = None
-        self.end_ns: int | None = None
         self.position_ns = 0
         self.finished = False      # the data section ended (summary/footer follow)
         self.timed_out = False
+        self._problems = Coalescer(self._report)
+        self._grid: Rechunker | None = None   # from the first message on, when the origin is known
         self._offset = 0
         self._size = 0
 
@@ -128,19 +135,27 @@ class FollowSource(McapSource):
                         self.position_ns = max(self.position_ns, rec.log_time)
                         self.end_ns = self.position_ns
                         if schema == SAMPLE_CHUNK:
-                            yield from self._samples(topic, rec.data, None, None, rec.log_time)
+                            yield from self._rechunker().samples(topic, rec.data, rec.log_time)
                         elif schema == BLADE_PASSAGES:
-                            ev = self._events(topic, rec.data, None, None, rec.log_time)
+                            ev = self._rechunker().events(topic, rec.data, rec.log_time)
                             if ev is not None:
                                 yield ev
-        for st in self.channels.values():
-            yield from self._flush(st)
-        self._coalesce.flush()
+        if self._grid is not None:
+            yield from self._grid.flush()
+        self._problems.flush()
         if wanted is not None and (self.finished or self.timed_out):
             missing = sorted(wanted - set(self.available))
             if missing:
                 have = ", ".join(sorted(self.available)) or "none"
                 raise RecordingError(f"{self.path}: no channel {', '.join(missing)} (it has: {have})")
+
+    def _rechunker(self) -> Rechunker:
+        """The grid, set up at the first message (the origin is known by then)."""
+        if self._grid is None:
+            self._grid = Rechunker(self.origin_ns, self._problems, chunk_ms=self.chunk_ms,
+                                   quality=self.quality, on_gap=self.on_gap)
+            self.channels = self._grid.channels
+        return self._grid
 
     def _read_complete(self, f) -> list:
         """Parse every record written completely since the last call (a partial tail waits)."""
@@ -148,11 +163,11 @@ class FollowSource(McapSource):
         if self._size < self._offset:
             raise RecordingError(f"{self.path}: the file shrank while being followed")
         out = []
-        while self._offset + _RECORD_HEADER <= self._size:
+        while self._offset + RECORD_HEADER <= self._size:
             f.seek(self._offset)
-            head = f.read(_RECORD_HEADER)
+            head = f.read(RECORD_HEADER)
             opcode, length = head[0], int.from_bytes(head[1:], "little")
-            end = self._offset + _RECORD_HEADER + length
+            end = self._offset + RECORD_HEADER + length
             if end > self._size:
                 break
             body = f.read(length)
@@ -203,7 +218,7 @@ def paced(items: Iterable[Chunk | EventChunk], speed: float = 1.0,
         yield item
 
 
-def wait_for_data(path: Path, timeout_s: float, poll_s: float = 0.2) -> McapSource:
+def wait_for_data(path: Path, timeout_s: float, poll_s: float = DATA_POLL_S) -> McapSource:
     """Wait until a (growing) recording holds its first message; return a source over it."""
     wait_for_file(path, timeout_s)
     deadline = time.monotonic() + timeout_s
@@ -224,8 +239,8 @@ def add_arguments(p) -> None:
     g.add_argument("--follow", action="store_true",
                    help="process a recording that is still being written, waiting for each new "
                         "record; stop at its footer or after --follow-timeout without growth")
-    g.add_argument("--follow-timeout", type=float, default=10.0, metavar="S",
-                   help="with --follow: stop after S seconds without growth (default 10)")
+    g.add_argument("--follow-timeout", type=float, default=FOLLOW_TIMEOUT_S, metavar="S",
+                   help=f"with --follow: stop after S seconds without growth (default {FOLLOW_TIMEOUT_S:g})")
 
 
 __all__ = ["FollowSource", "add_arguments", "paced", "wait_for_data", "wait_for_file"]

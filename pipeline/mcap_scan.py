@@ -18,14 +18,10 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable, Iterable, Iterator, NamedTuple
 
-MAGIC = b"\x89MCAP0\r\n"
-HEADER, FOOTER, SCHEMA, CHANNEL, MESSAGE, CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-ATTACHMENT, METADATA, DATA_END = 0x09, 0x0C, 0x0F
-KNOWN_OPCODES = set(range(0x01, 0x10))
-NAMES = {HEADER: "header", FOOTER: "footer", SCHEMA: "schema", CHANNEL: "channel",
-         MESSAGE: "message", CHUNK: "chunk", 0x07: "message index", 0x08: "chunk index",
-         ATTACHMENT: "attachment", 0x0A: "attachment index", 0x0B: "statistics",
-         METADATA: "metadata", 0x0D: "metadata index", 0x0E: "summary offset", DATA_END: "data end"}
+from .mcap_records import (ATTACHMENT, CHANNEL, CHUNK, DATA_END, FOOTER, HEADER, KNOWN_OPCODES, MAGIC,
+                           MESSAGE, METADATA, NAMES, RECORD_HEADER, SCHEMA, Body, Damaged, decompress,
+                           parse_chunk_header)
+
 #: chunks whose time ranges may interleave (out-of-order storage) and still come out in order
 REORDER_WINDOW = 8
 _RESYNC_BLOCK = 1 << 20
@@ -60,89 +56,6 @@ class Group:
     @property
     def end_ns(self) -> int:
         return self.messages[-1].log_time
-
-
-class Damaged(Exception):
-    """A record that does not parse."""
-
-
-class _Body:
-    """Sequential little-endian reads from a record body, raising :class:`Damaged` past its end."""
-
-    def __init__(self, data, pos: int = 0, end: int | None = None):
-        self.data, self.pos = memoryview(data), pos
-        self.end = len(data) if end is None else end
-
-    def take(self, n: int):
-        if n < 0 or self.pos + n > self.end:
-            raise Damaged(f"field runs past the record end ({self.pos}+{n} > {self.end})")
-        v = self.data[self.pos:self.pos + n]
-        self.pos += n
-        return v
-
-    def u16(self) -> int:
-        return struct.unpack("<H", self.take(2))[0]
-
-    def u32(self) -> int:
-        return struct.unpack("<I", self.take(4))[0]
-
-    def u64(self) -> int:
-        return struct.unpack("<Q", self.take(8))[0]
-
-    def string(self) -> str:
-        try:
-            return bytes(self.take(self.u32())).decode("utf-8")
-        except UnicodeDecodeError:
-            raise Damaged("a string is not UTF-8") from None
-
-    def string_map(self) -> dict[str, str]:
-        n = self.u32()
-        end = self.pos + n
-        out = {}
-        while self.pos < end:
-            k = self.string()
-            out[k] = self.string()
-        if self.pos != end:
-            raise Damaged("a map runs past its length")
-        return out
-
-
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    if compression == "":
-        return bytes(data)
-    if size > 64 * len(data) + (1 << 20):
-        raise Damaged(f"implausible uncompressed size {size} for {len(data)} bytes")
-    try:
-        if compression == "zstd":
-            import zstandard
-            return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
-        if compression == "lz4":
-            import lz4.frame
-            return lz4.frame.decompress(bytes(data))
-    except Exception as e:  # each library has its own error types
-        raise Damaged(f"{compression} data do not decompress ({e})") from None
-    raise Damaged(f"unknown compression {compression!r}")
-
-
-@dataclass
-class ChunkHeader:
-    start_ns: int
-    end_ns: int
-    size: int
-    crc: int
-    compression: str
-    data_pos: int
-    data_len: int
-
-
-def parse_chunk_header(body) -> ChunkHeader:
-    b = _Body(body)
-    start, end, size, crc = b.u64(), b.u64(), b.u64(), b.u32()
-    comp = b.string()
-    n = b.u64()
-    if b.pos + n > len(body):
-        raise Damaged("chunk data run past the record end")
-    return ChunkHeader(start, end, size, crc, comp, b.pos, n)
 
 
 @dataclass
@@ -182,7 +95,7 @@ class McapScan:
         """Every group in file order, from the first record to the footer or the file's end."""
         pos = len(MAGIC)
         while True:
-            if pos + 9 > self.size:
+            if pos + RECORD_HEADER > self.size:
                 if pos < self.size:
                     self._problem("truncated", pos, f"the file ends {self.size - pos} bytes into a "
                                   "record header; the rest of the recording is missing")
@@ -190,7 +103,7 @@ class McapScan:
                     self._problem("unfinished", pos, "no summary and no footer: the writer did "
                                   "not finish; read linearly to the last whole record")
                 return
-            opcode, length = struct.unpack("<BQ", self._read(pos, 9))
+            opcode, length = struct.unpack("<BQ", self._read(pos, RECORD_HEADER))
             if opcode not in KNOWN_OPCODES or opcode == HEADER and pos != len(MAGIC):
                 nxt = self._resync(pos + 1)
                 self._problem("corrupt", pos, f"garbage bytes {pos}..{nxt if nxt else self.size} "
@@ -199,7 +112,7 @@ class McapScan:
                     return
                 pos = nxt
                 continue
-            end = pos + 9 + length
+            end = pos + RECORD_HEADER + length
             if end > self.size:
                 nxt = self._resync(pos + 1)
                 if nxt is None:
@@ -213,7 +126,7 @@ class McapScan:
                 continue
             if opcode in (FOOTER, DATA_END):
                 return
-            body = self._read(pos + 9, length)
+            body = self._read(pos + RECORD_HEADER, length)
             group = self._record(opcode, body, pos)
             if group is not None:
                 yield self._seen(group)
@@ -225,9 +138,9 @@ class McapScan:
 
     def _chunk_start(self, pos: int) -> int | None:
         """The start time of a (possibly cut) chunk record at ``pos``, when its header is whole."""
-        head = self._read(pos, 9 + 24)
-        if len(head) == 33 and head[0] == CHUNK:
-            return struct.unpack_from("<Q", head, 9)[0]
+        head = self._read(pos, RECORD_HEADER + 24)
+        if len(head) == RECORD_HEADER + 24 and head[0] == CHUNK:
+            return struct.unpack_from("<Q", head, RECORD_HEADER)[0]
         return None
 
     def _record(self, opcode: int, body: bytes, pos: int) -> Group | None:
@@ -235,14 +148,14 @@ class McapScan:
             if opcode == CHUNK:
                 return self._chunk(body, pos)
             if opcode in (SCHEMA, CHANNEL):
-                self._definition(opcode, _Body(body))
+                self._definition(opcode, Body(body))
             elif opcode == MESSAGE:
-                m = self._message(_Body(body))
+                m = self._message(Body(body))
                 return Group(pos, [m])
             elif opcode == ATTACHMENT:
                 self._attachment(body)
             elif opcode == METADATA:
-                b = _Body(body)
+                b = Body(body)
                 name = b.string()
                 self.metadata[name] = b.string_map()
         except Damaged as e:
@@ -250,7 +163,7 @@ class McapScan:
                           f"({e}): skipped")
         return None
 
-    def _definition(self, opcode: int, b: _Body) -> None:
+    def _definition(self, opcode: int, b: Body) -> None:
         if opcode == SCHEMA:
             sid = b.u16()
             self.schemas[sid] = b.string()
@@ -258,12 +171,12 @@ class McapScan:
             cid, sid = b.u16(), b.u16()
             self.channels[cid] = (b.string(), sid)
 
-    def _message(self, b: _Body) -> Message:
+    def _message(self, b: Body) -> Message:
         cid, _seq, log_time, _pub = struct.unpack("<HIQQ", b.take(22))
         return Message(log_time, cid, bytes(b.take(b.end - b.pos)))
 
     def _attachment(self, body: bytes) -> None:
-        b = _Body(body)
+        b = Body(body)
         b.u64(), b.u64()
         name = b.string()
         b.string()
@@ -278,7 +191,7 @@ class McapScan:
         h = None
         try:
             h = parse_chunk_header(body)
-            data = _decompress(h.compression, body[h.data_pos:h.data_pos + h.data_len], h.size)
+            data = decompress(h.compression, body[h.data_pos:h.data_pos + h.data_len], h.size)
             if len(data) != h.size:
                 raise Damaged(f"{len(data)} bytes uncompressed, header says {h.size}")
             if h.crc and zlib.crc32(data) != h.crc:
@@ -298,17 +211,17 @@ class McapScan:
         k, n = 0, len(data)
         messages: list[Message] = []
         while k < n:
-            if k + 9 > n:
+            if k + RECORD_HEADER > n:
                 raise Damaged("a record header runs past the chunk end")
             opcode, length = struct.unpack_from("<BQ", mv, k)
-            if k + 9 + length > n:
+            if k + RECORD_HEADER + length > n:
                 raise Damaged(f"a {NAMES.get(opcode, 'record')} runs past the chunk end")
-            b = _Body(mv, k + 9, k + 9 + length)
+            b = Body(mv, k + RECORD_HEADER, k + RECORD_HEADER + length)
             if opcode == MESSAGE:
                 messages.append(self._message(b))
             elif opcode in (SCHEMA, CHANNEL):
                 self._definition(opcode, b)
-            k += 9 + length
+            k += RECORD_HEADER + length
         if not messages:
             return None
         messages.sort(key=lambda m: m.log_time)
@@ -328,21 +241,21 @@ class McapScan:
 
     def _plausible(self, pos: int) -> bool:
         """A chunk record whose lengths agree and whose compression is known, or a data end."""
-        head = self._read(pos, 9 + 48)
-        if len(head) < 9:
+        head = self._read(pos, RECORD_HEADER + 48)
+        if len(head) < RECORD_HEADER:
             return False
         opcode, length = struct.unpack_from("<BQ", head)
         if opcode == DATA_END:
             return length == 4 and pos + 13 <= self.size
-        if len(head) < 9 + 40 or pos + 9 + length > self.size:
+        if len(head) < RECORD_HEADER + 40 or pos + RECORD_HEADER + length > self.size:
             return False
-        comp_len = struct.unpack_from("<I", head, 9 + 28)[0]
+        comp_len = struct.unpack_from("<I", head, RECORD_HEADER + 28)[0]
         if comp_len not in (0, 3, 4):
             return False
-        comp = head[9 + 32:9 + 32 + comp_len]
+        comp = head[RECORD_HEADER + 32:RECORD_HEADER + 32 + comp_len]
         if comp not in (b"", b"lz4", b"zstd"):
             return False
-        data_len = struct.unpack_from("<Q", head, 9 + 32 + comp_len)[0]
+        data_len = struct.unpack_from("<Q", head, RECORD_HEADER + 32 + comp_len)[0]
         return 40 + comp_len + data_len == length
 
     # -- the chunks an index points to -----------------------------------------------------
@@ -350,15 +263,15 @@ class McapScan:
         """The chunks of a summary's chunk index, in order of their start time."""
         for ci in sorted(chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset)):
             pos = ci.chunk_start_offset
-            head = self._read(pos, 9)
-            ok = len(head) == 9 and head[0] == CHUNK
+            head = self._read(pos, RECORD_HEADER)
+            ok = len(head) == RECORD_HEADER and head[0] == CHUNK
             length = struct.unpack_from("<Q", head, 1)[0] if ok else 0
-            if not ok or pos + 9 + length > self.size:
+            if not ok or pos + RECORD_HEADER + length > self.size:
                 self._problem("corrupt", pos, f"the index points to no chunk at byte {pos}: its "
                               "messages are skipped", ci.message_start_time,
                               ci.message_end_time - ci.message_start_time)
                 continue
-            g = self._chunk(self._read(pos + 9, length), pos)
+            g = self._chunk(self._read(pos + RECORD_HEADER, length), pos)
             if g is not None:
                 yield self._seen(g)
 
@@ -411,5 +324,4 @@ def _same(a: Group, b: Group) -> bool:
     return a.messages == b.messages
 
 
-__all__ = ["Group", "McapScan", "Message", "Problem", "REORDER_WINDOW", "parse_chunk_header",
-           "time_ordered"]
+__all__ = ["Group", "McapScan", "Message", "Problem", "REORDER_WINDOW", "time_ordered"]

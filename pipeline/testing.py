@@ -15,7 +15,7 @@ from mcap.writer import CompressionType, Writer
 
 from .chunk import Chunk, EventChunk
 from .graph import Pipeline
-from .mcap_scan import CHUNK, FOOTER, MAGIC
+from .mcap_records import CHUNK, FOOTER, MAGIC
 from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK, BladePassagesMsg, SampleChunkMsg
 from .stage import Item, Stage
 
