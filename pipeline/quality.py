@@ -31,6 +31,7 @@ from numba import njit
 
 from .chunk import index_to_ns
 from .diagnostics import Coalescer
+from .settings import settings_record, state_record
 
 # full-scale codes of k-bit converters, unsigned and signed: the top ones clip only as the
 # highest code reached, the bottom ones only as the lowest
@@ -41,29 +42,65 @@ _FULL_LOW = np.array(sorted({0, *(-(2 ** (k - 1)) for k in range(8, 33))}), dtyp
 
 @dataclass(frozen=True)
 class QualityConfig:
-    flat_s: float = 0.005
-    flat_min_samples: int = 64
-    clip_run: int = 3
-    merge_s: float = 0.1   # problems of one kind closer than this are reported as one
+    """How long a run of identical samples must be to be called flat or clipped."""
+
+    flat_s: float = 0.005         # a stuck sensor or a dead input: identical for this long
+    flat_min_samples: int = 64    # ... and for at least this many samples (slow channels)
+    clip_run: int = 3             # a saturated input: this many identical samples at the extreme
+    merge_s: float = 0.1          # problems of one kind closer than this are reported as one
 
 
 NONFINITE, FLAT, CLIPPED = 1, 2, 3
 
+#: the checks' settings for one channel
+QUALITY_SETTINGS = np.dtype([
+    ("integer", np.int64),     # 1: integer (ADC) codes, which clip only at a full-scale code
+    ("flat_len", np.int64),    # identical samples that make a flat run
+    ("clip_run", np.int64),    # identical samples at the extreme value that make clipping
+])
+#: what one channel's checks carry from one pass to the next
+QUALITY_STATE = np.dtype([
+    ("run_value", np.float64),   # value of a long run already released and still going on (NaN: none)
+    ("run_length", np.int64),    # that run's length so far
+    ("highest", np.float64),     # the highest value reached so far
+    ("lowest", np.float64),      # the lowest value reached so far
+])
+
 
 @njit(cache=True)
-def quality_kernel(buf, n_held, integer, flat_len, clip_run, final, carry, full_high, full_low, flags):
-    """One pass over ``buf`` (``n_held`` samples held back last time, then new ones).
+def quality_kernel(buf, n_held, final, cfg, st, flags):
+    """Flag the untrusted samples of one channel's stream, one pass over ``buf``.
 
-    Sets ``flags`` (NONFINITE for NaN/Inf, which become NaN in ``buf``; FLAT; CLIPPED) and
-    updates ``carry`` = [value and length of a long run already released, highest, lowest].
-    Returns how many samples may be released: all but a trailing run of identical values still
-    shorter than ``flat_len`` (all of them if ``final``).
+    Parameters
+    ----------
+    buf : ndarray of float
+        The samples held back by the last pass (``n_held`` of them), then the new ones. NaN and
+        ±Inf become NaN in place.
+    n_held : int
+        How many samples at the start of ``buf`` were checked for non-finite values already.
+    final : bool
+        A gap or the end of the stream follows: release every sample (no run is held back).
+    cfg : record of :data:`QUALITY_SETTINGS`
+        The run lengths that make a run flat or clipped; whether the channel holds codes.
+    st : record of :data:`QUALITY_STATE`
+        Updated: the long run still going on at the end of ``buf``, the highest and lowest
+        values reached.
+    flags : ndarray of int8, len(buf), zero on entry
+        Set to NONFINITE (NaN/Inf), FLAT or CLIPPED per sample.
+
+    Returns
+    -------
+    int
+        How many samples of ``buf`` may be released: all but a trailing run of identical values
+        still shorter than ``cfg.flat_len`` (all of them if ``final``).
     """
     n = len(buf)
     for k in range(n_held, n):
         if not np.isfinite(buf[k]):
             buf[k] = np.nan
             flags[k] = NONFINITE
+    flat_len, clip_run, integer = cfg.flat_len, cfg.clip_run, cfg.integer
+    highest, lowest = st.highest, st.lowest
     i = 0
     while i < n:
         v = buf[i]
@@ -74,37 +111,62 @@ def quality_kernel(buf, n_held, integer, flat_len, clip_run, final, carry, full_
             i = j
             continue
         total = j - i
-        if i == 0 and v == carry[0]:
-            total += int(carry[1])
+        if i == 0 and v == st.run_value:
+            total += st.run_length
         if j == n and not final:
             if total < flat_len:
-                carry[0], carry[1] = np.nan, 0.0
+                st.run_value, st.run_length = np.nan, 0
+                st.highest, st.lowest = highest, lowest
                 return i
-            carry[0], carry[1] = v, total
-        carry[2] = max(carry[2], v)
-        carry[3] = min(carry[3], v)
+            st.run_value, st.run_length = v, total
+        highest = max(highest, v)
+        lowest = min(lowest, v)
         mark = 0
         if total >= flat_len:
             mark = FLAT
         elif total >= clip_run:
             if not integer:
-                if v == carry[2] or v == carry[3]:
+                if v == highest or v == lowest:
                     mark = CLIPPED
             else:
-                for f in full_high:
-                    if v == f and v == carry[2]:
+                for f in _FULL_HIGH:
+                    if v == f and v == highest:
                         mark = CLIPPED
-                for f in full_low:
-                    if v == f and v == carry[3]:
+                for f in _FULL_LOW:
+                    if v == f and v == lowest:
                         mark = CLIPPED
         if mark:
             flags[i:j] = mark
         i = j
+    st.highest, st.lowest = highest, lowest
     return n
 
 
+@njit(cache=True)
+def _quality_of(buf, n_held, final, cfg, st, flags):
+    # QualityCheck calls the kernel through this, with its records' one-element arrays: numba
+    # takes an array argument in about half the time of a record (one call per message)
+    return quality_kernel(buf, n_held, final, cfg[0], st[0], flags)
+
+
 class QualityCheck:
-    """The checks for one channel; :meth:`push` contiguous samples, :meth:`flush` at a gap or the end."""
+    """The checks for one channel; :meth:`push` contiguous samples, :meth:`flush` at a gap or the end.
+
+    Parameters
+    ----------
+    topic : str
+        The channel, as its problems name it.
+    rate_hz : float
+        Its sample rate (run lengths in seconds become samples).
+    dtype : numpy dtype
+        Its samples' type: integer codes clip only at full scale, and are delivered as float64.
+    origin_ns : int
+        The recording time of sample index 0 (problems carry recording times).
+    coalescer : Coalescer
+        Receives the problems found.
+    config : QualityConfig
+        How long a run must be to be flat or clipped.
+    """
 
     def __init__(self, topic: str, rate_hz: float, dtype: np.dtype, origin_ns: int,
                  coalescer: Coalescer, config: QualityConfig = QualityConfig()):
@@ -116,8 +178,10 @@ class QualityCheck:
         self.merge = max(1, round(config.merge_s * rate_hz))
         self.held = np.empty(0, self.dtype)   # the last run, until it ends or is long enough
         self.held_start = 0
-        # value and length of a long run already released (still going on), highest, lowest
-        self.carry = np.array([np.nan, 0.0, -np.inf, np.inf])
+        self.settings = settings_record(QUALITY_SETTINGS, integer=self.integer, flat_len=self.flat_len,
+                                        clip_run=config.clip_run)
+        self.state = state_record(QUALITY_STATE, run_value=np.nan, highest=-np.inf, lowest=np.inf)
+        self._cfg, self._st = self.settings.base, self.state.base   # their one-element arrays
 
     def push(self, start: int, x: np.ndarray) -> tuple[int, np.ndarray]:
         """Check ``x`` (first sample at ``start``); return the samples released ``(start, array)``."""
@@ -130,15 +194,14 @@ class QualityCheck:
     def flush(self) -> tuple[int, np.ndarray]:
         """Release what is held back (a gap or the end closes the last run)."""
         out = self._run(self.held, final=True)
-        self.carry[0], self.carry[1] = np.nan, 0.0
+        self.state["run_value"], self.state["run_length"] = np.nan, 0
         self.coalescer.flush(self.topic)
         return out
 
     def _run(self, buf: np.ndarray, final: bool) -> tuple[int, np.ndarray]:
         base = self.held_start
         flags = np.zeros(len(buf), np.int8)
-        n = quality_kernel(buf, len(self.held), self.integer, self.flat_len, self.config.clip_run,
-                           final, self.carry, _FULL_HIGH, _FULL_LOW, flags)
+        n = _quality_of(buf, len(self.held), final, self._cfg, self._st, flags)
         self.held = buf[n:].copy()
         self.held_start = base + n
         out, flags = buf[:n], flags[:n]
@@ -167,4 +230,4 @@ class QualityCheck:
                                f"{m} {what}{v} over {d:.6f} s: delivered as NaN")
 
 
-__all__ = ["QualityCheck", "QualityConfig", "quality_kernel"]
+__all__ = ["QUALITY_SETTINGS", "QUALITY_STATE", "QualityCheck", "QualityConfig", "quality_kernel"]
