@@ -7,10 +7,10 @@ import tempfile
 from pathlib import Path
 
 from pipeline import Pipeline
-from pipeline.chains import build_stages
 from pipeline.mcap_sink import McapSink
 from pipeline.mcap_source import McapSource
-from pipeline.replay import recording_rig, replay
+from pipeline.plan import plan_replay
+from pipeline.replay import replay
 
 from .timing import Row, best_time
 
@@ -19,12 +19,12 @@ DEMOS = {"torque chain (2 x 100 kHz)": ROOT / "recordings" / "torque_demo.mcap",
          "clearance chain (1 probe)": ROOT / "recordings" / "clearance_demo.mcap"}
 
 
-def _rerun_sink(path: Path, rig):
+def _rerun_sink(path: Path, plan):
     import rerun as rr
     from pipeline.rerun_sink import RerunSink
     rec = rr.RecordingStream("rotorscope-bench")
     rec.set_sinks(rr.FileSink(str(path)))
-    return RerunSink(rec, rig=rig)
+    return RerunSink(rec, plan=plan)
 
 
 def run() -> tuple[list[Row], list[str]]:
@@ -34,16 +34,14 @@ def run() -> tuple[list[Row], list[str]]:
         if not path.exists():
             notes.append(f"{name}: {path.name} missing, not measured")
             continue
-        probe = McapSource(path)
-        rig = recording_rig(probe, None)
-        names = Pipeline(build_stages(rig)).source_signals
-        chunks = list(McapSource(path, topics=names, chunk_ms=100))
+        plan = plan_replay(path)
+        chunks = list(McapSource(path, topics=plan.inputs, chunk_ms=100))
         n_in = sum(len(c) for c in chunks)
-        rate = sum(probe_rate(chunks, t) for t in names)
+        rate = sum(probe_rate(chunks, t) for t in plan.inputs)
 
         def run_with(make_sinks):
             sinks = make_sinks()
-            pipe = Pipeline(build_stages(rig), sinks)
+            pipe = Pipeline(plan.stages(), sinks)
             for c in chunks:
                 pipe.push(c)
             pipe.finish()
@@ -52,9 +50,10 @@ def run() -> tuple[list[Row], list[str]]:
 
         cases = {
             "rotorscope": lambda: [],
-            "+ MCAP sink": lambda: [McapSink(tmp / "b.mcap", rig_text=rig.text)],
-            "+ rerun sink": lambda: [_rerun_sink(tmp / "b.rrd", rig)],
-            "+ MCAP + rerun": lambda: [McapSink(tmp / "b.mcap", rig_text=rig.text), _rerun_sink(tmp / "b.rrd", rig)],
+            "+ MCAP sink": lambda: [McapSink(tmp / "b.mcap", rig_text=plan.rig.text)],
+            "+ rerun sink": lambda: [_rerun_sink(tmp / "b.rrd", plan)],
+            "+ MCAP + rerun": lambda: [McapSink(tmp / "b.mcap", rig_text=plan.rig.text),
+                                       _rerun_sink(tmp / "b.rrd", plan)],
         }
         for impl, make in cases.items():
             rows.append(Row("chain", name, impl, n_in, best_time(lambda: run_with(make), repeat=5, min_time=0.0), rate))

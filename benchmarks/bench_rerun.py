@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from pipeline import Chunk
-from pipeline.rerun_sink import DEFAULT_BUDGET, RerunSink, RerunTargets, open_recording
+from pipeline.rerun_sink import DEFAULT_BUDGET, RerunSink
+from pipeline.rerun_viewer import RerunTargets, open_recording
 
 from .timing import Row
 
@@ -53,16 +54,16 @@ def sink_seconds(chunks: list[Chunk], budget: float) -> float:
 
 def replay_seconds(recording: Path, rerun: bool, budget: float) -> tuple[float, float, int]:
     """Wall time of a full replay (results MCAP, plus a .rrd if ``rerun``)."""
-    from pipeline.mcap_source import McapSource
-    from pipeline.replay import recording_rig, replay
+    from pipeline.plan import plan_replay
+    from pipeline.replay import replay
     with tempfile.TemporaryDirectory() as d:
-        rig = recording_rig(McapSource(recording), None)
         t0 = time.perf_counter()
+        plan = plan_replay(recording)   # the recording's summary and the rate check, as replay does
         sinks = []
         if rerun:
             rec, _ = open_recording(RerunTargets(save=Path(d) / "demo.rrd"))
-            sinks = [RerunSink(rec, rig=rig, budget=budget)]
-        stats = replay(recording, rig=rig, out=Path(d) / "demo.results.mcap", raw_sinks=sinks)
+            sinks = [RerunSink(rec, plan=plan, budget=budget)]
+        stats = replay(plan, out=Path(d) / "demo.results.mcap", raw_sinks=sinks)
         return time.perf_counter() - t0, stats.recording_s, stats.samples_in
 
 

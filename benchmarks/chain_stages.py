@@ -12,22 +12,20 @@ import time
 from pathlib import Path
 
 from pipeline import Pipeline
-from pipeline.chains import build_stages
 from pipeline.mcap_source import McapSource
-from pipeline.replay import recording_rig
+from pipeline.plan import plan_replay
 
 
 def stage_inputs(recording: Path, end_s: float | None = None):
     """(fresh stages, {signal: [chunks]}) from one replay of ``recording`` in 100 ms chunks."""
-    rig = recording_rig(McapSource(recording), None)
-    stages = build_stages(rig)
-    pipe = Pipeline(copy.deepcopy(stages))
+    plan = plan_replay(recording)
+    pipe = Pipeline(plan.stages())
     seen: dict[str, list] = {}
-    for c in McapSource(recording, topics=pipe.source_signals, chunk_ms=100, end_s=end_s):
+    for c in McapSource(recording, topics=plan.inputs, chunk_ms=100, end_s=end_s):
         seen.setdefault(c.signal, []).append(c)
         for o in pipe.push(c):
             seen.setdefault(o.signal, []).append(o)
-    return stages, seen
+    return plan.stages(), seen
 
 
 def batches(stage, seen):

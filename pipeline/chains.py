@@ -2,9 +2,9 @@
 
 A chain is a package of ``stages/`` whose ``CHAIN`` is a :class:`ChainSpec`: the rig table it
 lives in, the settings types of that table and its subtables (validated by :mod:`pipeline.rig`),
-the recording channels a section names, and how to build its stages. ``pipeline`` reaches the
-chains only through this registry, so that a new chain needs no edit of ``pipeline/`` beyond a
-line in :data:`CHAIN_PACKAGES`.
+the recording channels a section names, how to build its stages and what it shows in the viewer
+(:mod:`pipeline.display`). ``pipeline`` reaches the chains only through this registry, so that
+a new chain needs no edit of ``pipeline/`` beyond a line in :data:`CHAIN_PACKAGES`.
 """
 
 from __future__ import annotations
@@ -12,8 +12,9 @@ from __future__ import annotations
 import functools
 import importlib
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
+from .display import ChainDisplay, Displays
 from .errors import UserError
 from .stage import Stage
 
@@ -23,12 +24,14 @@ CHAIN_PACKAGES = ("stages.torque", "stages.clearance")
 
 @dataclass(frozen=True)
 class ChainSpec:
-    """One chain: its rig table, its settings and how a parsed section becomes stages.
+    """One chain: its rig table, its settings, how a parsed section becomes stages, its display.
 
     ``settings`` maps a table path relative to ``table`` ("" for the table itself, "tracker" for
     ``[torque.tracker]``) to the settings types its keys belong to; the first type of "" is the
     section type (the contract keys, with the parsed settings attached). ``table`` with a dot
-    (``clearance.probe``) is an array of tables: one section, and one chain, per entry.
+    (``clearance.probe``) is an array of tables: one section, and one chain, per entry. The
+    callables take a parsed section; ``display`` is what the chain shows in the rerun viewer
+    (:class:`pipeline.display.ChainDisplay`).
     """
 
     name: str
@@ -42,6 +45,7 @@ class ChainSpec:
     #: measure rig constants: (section, recording, options) -> (new values of the section's
     #: table, one line to print); options: ``start_s``, ``end_s`` (a steady segment) if given
     calibrate: Callable[[Any, Any, dict], tuple[dict, str]] | None = None
+    display: ChainDisplay | None = None              # what the chain shows in the rerun viewer
 
 
 @functools.cache
@@ -62,26 +66,19 @@ def spec(name: str) -> ChainSpec:
     return next(s for s in registered() if s.name == name)
 
 
-def build_stages(rig) -> list[Stage]:
-    """Every stage of every chain the rig describes."""
-    stages: list[Stage] = []
+def sections(rig) -> Iterator[tuple[ChainSpec, Any]]:
+    """Every section of the rig with its chain, in the order the chains are registered."""
     for s in registered():
         for section in rig.sections.get(s.name, ()):
-            stages += s.build(section)
-    return stages
-
-
-def named_channels(rig) -> list[tuple[str, str]]:
-    """(rig key, channel) of every recording channel the rig's chains read."""
-    return [kc for s in registered() for section in rig.sections.get(s.name, ())
-            for kc in s.inputs(section)]
+            yield s, section
 
 
 def describe_rig(rig) -> list[str]:
     """One line per section of the rig (``rotorscope info``)."""
-    return [s.describe(section) for s in registered() for section in rig.sections.get(s.name, ())]
+    return [s.describe(section) for s, section in sections(rig)]
 
 
-def analog_channels(rig) -> set[str]:
-    """The channels that get the sample-quality checks (tachometers, probe codes)."""
-    return {c for s in registered() for section in rig.sections.get(s.name, ()) for c in s.analog(section)}
+def displays(rig=None) -> Displays:
+    """Each registered chain's display with the rig's sections of that chain (none without a rig)."""
+    return tuple((s.display, tuple(rig.sections.get(s.name, ())) if rig is not None else ())
+                 for s in registered() if s.display is not None)

@@ -22,6 +22,10 @@ class Sink(Protocol):
     def close(self) -> None: ...
 
 
+#: an input sample whose partners have not come within this much recording never gets one
+MAX_LAG_S = 10.0
+
+
 class PipelineError(ValueError):
     """The stages do not wire up: a duplicated output or a cycle."""
 
@@ -35,7 +39,7 @@ class Aligner:
     stopped, or has a long gap): it is dropped then, which bounds the memory held.
     """
 
-    def __init__(self, names: tuple[str, ...], max_lag_s: float = 10.0):
+    def __init__(self, names: tuple[str, ...], max_lag_s: float = MAX_LAG_S):
         self.names = names
         self.max_lag_s = max_lag_s
         self.pending: dict[str, deque[Chunk]] = {n: deque() for n in names}
@@ -84,9 +88,7 @@ class Pipeline:
                 self._readers.setdefault(name, []).append(k)
         self._aligners = {k: Aligner(st.inputs) for k, st in enumerate(self.stages)
                           if len(st.inputs) > 1}
-        produced = {o for st in self.stages for o in st.outputs}
-        self.source_signals = tuple(dict.fromkeys(
-            n for st in self.stages for n in st.inputs if n not in produced))
+        self.source_signals = _sources(self.stages)
 
     @property
     def signals(self) -> tuple[str, ...]:
@@ -131,6 +133,17 @@ class Pipeline:
                 for out in st.process(*batch):
                     produced.append(out)
                     self._route(out, produced, True)
+
+
+def source_signals(stages: Iterable[Stage]) -> tuple[str, ...]:
+    """The signals the stages read that none of them produces (the source's), in the order a
+    :class:`Pipeline` of them first reads them."""
+    return _sources(_in_dependency_order(list(stages)))
+
+
+def _sources(ordered: list[Stage]) -> tuple[str, ...]:
+    produced = {o for st in ordered for o in st.outputs}
+    return tuple(dict.fromkeys(n for st in ordered for n in st.inputs if n not in produced))
 
 
 def _in_dependency_order(stages: list[Stage]) -> list[Stage]:

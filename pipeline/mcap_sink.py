@@ -29,6 +29,11 @@ from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK
 
 #: a topic not written for this long (recording time) no longer holds back the flushes
 STALE_S = 2.0
+#: a SampleChunk message holds at most this many samples, and at most this much recording: the
+#: second bounds what a killed replay loses
+MAX_SAMPLES, MAX_SPAN_S = 65536, 1.0
+#: MCAP chunks are cut at this size (bytes) between the flushes on whole seconds
+CHUNK_BYTES = 1 << 20
 COMPRESSION = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}
 
 
@@ -51,12 +56,12 @@ class McapSink:
 
     def __init__(self, path: str | Path, *, rig_text: str | None = None, command: str | None = None,
                  source: str | None = None, topics=None, compression: str = "lz4",
-                 max_samples: int = 65536, max_span_s: float = 1.0):
+                 max_samples: int = MAX_SAMPLES, max_span_s: float = MAX_SPAN_S):
         self.path = Path(path)
         self.topics = None if topics is None else set(topics)
         self.max_samples, self.max_span_s = max_samples, max_span_s
         self._file = open(self.path, "wb")
-        self._writer = Writer(self._file, compression=COMPRESSION[compression], chunk_size=1 << 20)
+        self._writer = Writer(self._file, compression=COMPRESSION[compression], chunk_size=CHUNK_BYTES)
         self._writer.start(profile="", library=f"rotorscope {__version__}")
         self._schema = {
             SAMPLE_CHUNK: self._writer.register_schema(SAMPLE_CHUNK, "protobuf", FILE_DESCRIPTOR_SET),

@@ -22,6 +22,7 @@ import numpy as np
 from .chunk import NS_PER_S, Chunk, EventChunk
 from .errors import UserError
 from .mcap_source import McapSource
+from .plan import plan_replay
 from .replay import replay
 
 #: the result topics of the contract (DESIGN.md), compared by default
@@ -33,6 +34,8 @@ PERCENTILES = (1, 5, 25, 50, 75, 95, 99)
 #: value columns of event topics, the first present one is the main (traced, per blade)
 EVENT_COLUMNS = ("clearance_mm", "delta_code", "code_blade", "code_gap")
 TRACE_POINTS = 200
+#: how long to try reaching a Dask scheduler before giving up
+DASK_CONNECT_S = 30
 
 
 def is_contract_topic(topic: str) -> bool:
@@ -67,12 +70,12 @@ def summarize(recording: str | Path, intermediates: bool = False,
               trace_points: int = TRACE_POINTS) -> dict:
     """Replay ``recording`` and summarise its result topics (all of them with ``intermediates``)."""
     rec = Path(recording)
-    origin = McapSource(rec).origin_ns or 0
+    plan = plan_replay(rec)
     with tempfile.TemporaryDirectory(prefix="rotorscope-regress-") as tmp:
         out = Path(tmp) / "results.mcap"
-        replay(rec, out=out, quiet=True, topics=None if intermediates else CONTRACT_PATTERNS,
+        replay(plan, out=out, quiet=True, topics=None if intermediates else CONTRACT_PATTERNS,
                command="rotorscope regress")
-        topics = summarize_results(out, origin, trace_points)
+        topics = summarize_results(out, plan.origin_ns, trace_points)
     return {"recording": rec.name, "intermediates": intermediates, "trace_points": trace_points,
             "topics": topics}
 
@@ -170,7 +173,7 @@ def summarize_all(recordings: list[Path], *, intermediates: bool = False,
         except ImportError:
             raise UserError("--dask needs Dask: pip install 'rotorscope[dask]'") from None
         try:
-            client = Client(dask, timeout=30)
+            client = Client(dask, timeout=DASK_CONNECT_S)
         except OSError as e:
             raise UserError(f"--dask {dask}: cannot reach the scheduler: {e}") from None
         with client:

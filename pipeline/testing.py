@@ -2,13 +2,16 @@
 
 ``write_recording`` writes a recording the way other bench software would, with the protobuf
 runtime (not our fast codec), so the tests of the source check the contract, not ourselves.
+``stand_in_chains`` runs the framework over small stand-in stages instead of the real chains.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import struct
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
@@ -40,6 +43,16 @@ def cut(chunk: Chunk, bounds: Sequence[int]) -> list[Chunk]:
 def random_bounds(n: int, rng: np.random.Generator, pieces: int = 20) -> list[int]:
     """Random cut points in [0, n], with repeats (so some pieces are empty)."""
     return sorted(rng.integers(0, n + 1, size=pieces).tolist())
+
+
+def stand_in_chains(build: Callable[[str, Any], list[Stage]]):
+    """A stand-in for :func:`pipeline.chains.registered`: the registered chains, whose stages are
+    ``build(chain name, rig section)`` instead of their own (monkeypatch
+    ``pipeline.chains.registered`` with it; the rig tables and displays stay the chains')."""
+    from . import chains
+    specs = tuple(dataclasses.replace(s, build=functools.partial(build, s.name))
+                  for s in chains.registered())
+    return lambda: specs
 
 
 def run_cut(make_stages: Callable[[], list[Stage]], inputs: dict[str, Chunk],

@@ -58,18 +58,16 @@ class FakePassages(Stage):
         }, c.rate_hz, c.stop, origin_ns=c.origin_ns)]
 
 
-def fake_stages(rig):
-    """Stand-ins for the torque and clearance chains, named like their documented topics."""
-    sos = butter(2, 0.1, output="sos")
-    out: list[Stage] = []
-    if rig.torque is not None:
-        out += [SosFilter(rig.torque.tach_gearbox, "/torque/gearbox/carrier", sos),
-                SosFilter(rig.torque.tach_turbine, "/torque/turbine/carrier", sos),
+def fake_stages(chain: str, section):
+    """Stand-ins for the torque and clearance chains, named like their documented topics
+    (for :func:`pipeline.testing.stand_in_chains`)."""
+    if chain == "torque":
+        sos = butter(2, 0.1, output="sos")
+        return [SosFilter(section.tach_gearbox, "/torque/gearbox/carrier", sos),
+                SosFilter(section.tach_turbine, "/torque/turbine/carrier", sos),
                 Decimate("/torque/gearbox/carrier", "/torque/speed", 50),
                 Decimate("/torque/turbine/carrier", "/torque/tracker/gearbox/nu", 50)]
-    for p in rig.probes:
-        out.append(FakePassages(p.name, p.topic, p.blades))
-    return out
+    return [FakePassages(section.name, section.topic, section.blades)]
 
 
 def bench_channels(seconds: float = 1.0, tach_hz: float = 50_000.0, code_hz: float = 100_000.0):

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from mcap.writer import CompressionType, Writer
 
+import pipeline.chains as chains
 import pipeline.replay as replay_module
 from pipeline import Chunk
 from pipeline.cli import main
@@ -15,6 +16,7 @@ from pipeline.follow import FollowSource, paced
 from pipeline.mcap_source import McapSource
 from pipeline.proto import FILE_DESCRIPTOR_SET, SAMPLE_CHUNK
 from pipeline.results import load
+from pipeline.testing import stand_in_chains
 from rerun_helpers import RIG, bench_channels, fake_stages, rrd_rows
 
 T0_NS = 1_700_000_000_000_000_000
@@ -89,7 +91,7 @@ def test_follow_stops_after_the_timeout_when_the_logger_dies(tmp_path):
 
 
 def test_replay_follow_while_the_bench_writes(tmp_path, monkeypatch):
-    monkeypatch.setattr(replay_module, "build_stages", fake_stages)
+    monkeypatch.setattr(chains, "registered", stand_in_chains(fake_stages))
     path = tmp_path / "live.mcap"
     ch = bench_channels(0.5)
     writer = bench_logger(path, ch, delay_s=0.1)

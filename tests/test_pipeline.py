@@ -66,6 +66,26 @@ def test_wiring_errors():
         Pipeline([SosFilter("/y", "/z", SOS), SosFilter("/z", "/y", SOS)])
 
 
+def test_the_plan_resolves_the_rig_against_the_recording_once():
+    from pathlib import Path
+
+    from pipeline.graph import source_signals
+    from pipeline.plan import plan_replay
+    demos = Path(__file__).resolve().parents[1] / "recordings"
+    for name, inputs, checked in (("torque_demo", ("/tach1/raw", "/tach2/raw"), ("/tach1/raw", "/tach2/raw")),
+                                  ("clearance_demo", ("/ecs1/code", "/opr/raw"), ("/ecs1/code",))):
+        plan = plan_replay(demos / f"{name}.mcap")
+        assert plan.inputs == inputs and plan.checked == checked and not plan.diagnostics
+        assert plan.others and all(t.startswith("/truth/") for t in plan.others)   # the simulator's truth
+        assert [c.spec.name for c in plan.chains] == [name.split("_")[0]]
+        assert source_signals(plan.stages()) == plan.inputs
+        a, b = plan.stages(), plan.stages()
+        assert all(x is not y for x, y in zip(a, b))                              # fresh stages per run
+        shown = {d.tabs.__module__: sections for d, sections in plan.displays}
+        assert set(shown) == {"stages.torque.display", "stages.clearance.display"}
+        assert tuple(plan.rig.sections[plan.chains[0].spec.name]) == shown[f"stages.{name.split('_')[0]}.display"]
+
+
 def test_sinks_see_every_intermediate():
     seen = []
 

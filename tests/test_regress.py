@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 from scipy import signal
 
-import pipeline.replay
+import pipeline.chains
 from pipeline import Chunk, EventChunk, Stage
 from pipeline.cli import main
 from pipeline.mcap_sink import McapSink
 from pipeline.regress import expected_path, find_recordings, summarize_all, summarize_results
 from pipeline.regress_expect import compare, load_expectation, to_expectation
-from pipeline.testing import TORQUE_RIG, write_recording
+from pipeline.testing import TORQUE_RIG, stand_in_chains, write_recording
 from stages.iir import SosFilter
 
 RIG = TORQUE_RIG + """
@@ -61,19 +61,19 @@ class BlockMinima(Stage):
 
 
 def stand_in_chain(cutoff=0.05, gain=1e-3, carrier_cutoff=0.2):
-    def build(rig):
-        return [SosFilter("/tach1/raw", "/torque/twist", signal.butter(2, cutoff, output="sos")),
-                SosFilter("/tach2/raw", "/torque/turbine/carrier",
-                          signal.butter(2, carrier_cutoff, output="sos")),
-                BlockMinima(rig.probes[0].topic, "/clearance/ecs1/passages", rig.probes[0].blades,
-                            gain)]
-    return build
+    def build(chain, section):
+        if chain == "torque":
+            return [SosFilter("/tach1/raw", "/torque/twist", signal.butter(2, cutoff, output="sos")),
+                    SosFilter("/tach2/raw", "/torque/turbine/carrier",
+                              signal.butter(2, carrier_cutoff, output="sos"))]
+        return [BlockMinima(section.topic, "/clearance/ecs1/passages", section.blades, gain)]
+    return stand_in_chains(build)
 
 
 @pytest.fixture
 def chain(monkeypatch):
     def use(**params):
-        monkeypatch.setattr(pipeline.replay, "build_stages", stand_in_chain(**params))
+        monkeypatch.setattr(pipeline.chains, "registered", stand_in_chain(**params))
     use()
     return use
 

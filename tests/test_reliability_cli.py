@@ -111,16 +111,19 @@ class Diff:
 
 
 def test_chain_with_rate_mismatched_inputs_is_left_out(tmp_path, monkeypatch, capsys):
-    import pipeline.replay as replay_mod
+    import pipeline.chains as chains
     from pipeline.cli import main
+    from pipeline.testing import stand_in_chains
     from stages.iir import SosFilter
     x = np.random.default_rng(0).standard_normal(4000)
+    probe = '[[clearance.probe]]\nname = "ecs1"\ntopic = "/ecs1/code"\nblades = 8\n' \
+            'circuit_gain_codes = 50000.0\nld_over_l0 = 0.0187\n'
     write(tmp_path / "r.mcap", {"/tach1/raw": (1000.0, x), "/tach2/raw": (2000.0, np.r_[x, x]),
-                                "/ecs1/code": (1000.0, x)}, rig_text=RIG)
+                                "/ecs1/code": (1000.0, x)}, rig_text=RIG + probe)
     sos = butter(2, 0.1, output="sos")
-    monkeypatch.setattr(replay_mod, "build_stages", lambda rig: [
-        Diff("/tach1/raw", "/tach2/raw", "/torque/d"), SosFilter("/torque/d", "/torque/twist", sos),
-        SosFilter("/ecs1/code", "/clearance/ecs1/f", sos)])
+    monkeypatch.setattr(chains, "registered", stand_in_chains(lambda chain, section: {
+        "torque": [Diff("/tach1/raw", "/tach2/raw", "/torque/d"), SosFilter("/torque/d", "/torque/twist", sos)],
+        "clearance": [SosFilter("/ecs1/code", "/clearance/ecs1/f", sos)]}[chain]))
     assert main(["replay", str(tmp_path / "r.mcap"), "--out", str(tmp_path / "o.mcap"), "--quiet"]) == 0
     err = capsys.readouterr().err.splitlines()
     assert err == ["rotorscope: rate_mismatch: /tach1/raw, /tach2/raw at 0.000000 s: inputs of one "
@@ -133,7 +136,8 @@ def test_chain_with_rate_mismatched_inputs_is_left_out(tmp_path, monkeypatch, ca
     with open(tmp_path / "o.mcap", "rb") as f:
         (_, ch, m), = make_reader(f).iter_messages(topics=["/diagnostics"])
     assert ch.message_encoding == "json" and b'"kind": "rate_mismatch"' in m.data
-    monkeypatch.setattr(replay_mod, "build_stages", lambda rig: [Diff("/tach1/raw", "/tach2/raw", "/d")])
+    monkeypatch.setattr(chains, "registered", stand_in_chains(
+        lambda chain, section: [Diff("/tach1/raw", "/tach2/raw", "/d")] if chain == "torque" else []))
     assert main(["replay", str(tmp_path / "r.mcap"), "--out", str(tmp_path / "o.mcap"), "--quiet"]) == 2
     assert "nothing to replay" in capsys.readouterr().err
 
@@ -142,7 +146,8 @@ RUNNER = """
 import sys, time
 import numpy as np
 from scipy.signal import butter
-import pipeline.replay as R
+import pipeline.chains as C
+from pipeline.testing import stand_in_chains
 from stages.iir import SosFilter
 
 class Slow(SosFilter):
@@ -154,7 +159,8 @@ class Slow(SosFilter):
         return out
 
 sos = butter(2, 0.1, output="sos")
-R.build_stages = lambda rig: [Slow("/tach1/raw", "/f1", sos), SosFilter("/tach2/raw", "/f2", sos)]
+C.registered = stand_in_chains(lambda chain, section: [Slow("/tach1/raw", "/f1", sos),
+                                                        SosFilter("/tach2/raw", "/f2", sos)])
 from pipeline.cli import main
 sys.exit(main(sys.argv[2:]))
 """
@@ -281,9 +287,10 @@ def test_sigkill_of_a_real_torque_replay(tmp_path):
 
 
 def test_each_problem_is_one_stderr_line_and_one_diagnostics_message(tmp_path, monkeypatch, capsys):
-    import pipeline.replay as replay_mod
+    import pipeline.chains as chains
     from pipeline.cli import main
     from pipeline.diagnostics import Diagnostic
+    from pipeline.testing import stand_in_chains
     from stages.iir import SosFilter
     rng = np.random.default_rng(4)
     x = rng.standard_normal(20_000)
@@ -297,8 +304,8 @@ def test_each_problem_is_one_stderr_line_and_one_diagnostics_message(tmp_path, m
     bad[a + 70] ^= 0x55
     (tmp_path / "bad.mcap").write_bytes(bytes(bad))
     sos = butter(2, 0.1, output="sos")
-    monkeypatch.setattr(replay_mod, "build_stages", lambda rig: [
-        SosFilter("/tach1/raw", "/f1", sos), SosFilter("/tach2/raw", "/f2", sos)])
+    monkeypatch.setattr(chains, "registered", stand_in_chains(lambda chain, section: [
+        SosFilter("/tach1/raw", "/f1", sos), SosFilter("/tach2/raw", "/f2", sos)]))
     assert main(["replay", str(tmp_path / "bad.mcap"), "--out", str(tmp_path / "o.mcap"), "--quiet"]) == 0
     lines = capsys.readouterr().err.splitlines()
     with open(tmp_path / "o.mcap", "rb") as f:

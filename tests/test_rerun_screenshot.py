@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import pipeline.replay as replay_module
+import pipeline.chains as chains
 from pipeline.cli import main
-from pipeline.rerun_sink import ViewerServer
-from pipeline.testing import write_recording
+from pipeline.rerun_viewer import ViewerServer
+from pipeline.testing import stand_in_chains, write_recording
 from rerun_helpers import TORQUE_ONLY_RIG, HeadlessChromium, bench_channels, fake_stages, free_port
 
 CHROMIUM = "/usr/bin/chromium"
@@ -37,7 +37,7 @@ def test_web_viewer_renders_the_torque_dashboard(tmp_path, monkeypatch):
     if real_chain:
         recording = DEMO
     else:
-        monkeypatch.setattr(replay_module, "build_stages", fake_stages)
+        monkeypatch.setattr(chains, "registered", stand_in_chains(fake_stages))
         recording = tmp_path / "bench.mcap"
         ch = bench_channels(0.5)
         del ch["/ecs1/code"]

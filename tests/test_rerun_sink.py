@@ -9,14 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import pipeline.replay as replay_module
+import pipeline.chains as chains
 from pipeline.blueprint import dashboards
 from pipeline.chunk import indices_to_ns
 from pipeline.cli import main
+from pipeline.decimation import Series, grid_ns
 from pipeline.results import load
-from pipeline.rerun_sink import _Series, grid_ns, rerun_cli
+from pipeline.rerun_viewer import rerun_cli
 from pipeline.rig import parse_rig
-from pipeline.testing import write_recording
+from pipeline.testing import stand_in_chains, write_recording
 from rerun_helpers import (RIG, TORQUE_ONLY_RIG, bench_channels, fake_stages, free_port,
                            rrd_blueprint, rrd_column, rrd_properties, rrd_rows)
 
@@ -26,7 +27,7 @@ T0_NS = 1_700_000_000_000_000_000   # a bench clock in Unix time
 
 @pytest.fixture
 def recording(tmp_path, monkeypatch):
-    monkeypatch.setattr(replay_module, "build_stages", fake_stages)
+    monkeypatch.setattr(chains, "registered", stand_in_chains(fake_stages))
     path = tmp_path / "bench.mcap"
     channels = bench_channels()
     channels["/truth/speed"] = (1000.0, np.linspace(600.0, 700.0, 1000), "rad/s")
@@ -81,7 +82,7 @@ def test_rrd_holds_every_result_topic_and_the_blueprint(recording, tmp_path):
 
 
 def test_torque_only_rig_shows_only_torque(tmp_path, monkeypatch):
-    monkeypatch.setattr(replay_module, "build_stages", fake_stages)
+    monkeypatch.setattr(chains, "registered", stand_in_chains(fake_stages))
     path, rrd = tmp_path / "t.mcap", tmp_path / "t.rrd"
     ch = bench_channels(0.3)
     del ch["/ecs1/code"]
@@ -92,28 +93,57 @@ def test_torque_only_rig_shows_only_torque(tmp_path, monkeypatch):
 
 
 def test_dashboards_follow_the_entities():
-    rig = parse_rig(RIG, "rig")
-    tabs = dashboards({"/torque/speed", "/torque/torque", "/torque/valid", "/truth/torque"}, rig)
+    shown = chains.displays(parse_rig(RIG, "rig"))
+    tabs = dashboards({"/torque/speed", "/torque/torque", "/torque/valid", "/truth/torque"}, shown)
     assert [t.name for t in tabs] == ["Torque"]
     views = {v.name: v.entities for v in tabs[0].views}
     assert views == {"Speed (rad/s)": ("/torque/speed",),
                      "Torque (N·m)": ("/torque/torque", "/truth/torque"),
                      "Validity (bitmask) and tracker lock": ("/torque/valid",)}
-    tabs = dashboards({"/clearance/ecs1/clearance/blade_00", "/ecs1/code", "/torque/new_thing"}, rig)
+    tabs = dashboards({"/clearance/ecs1/clearance/blade_00", "/ecs1/code", "/torque/new_thing"}, shown)
     assert [t.name for t in tabs] == ["Clearance ecs1", "Other"]
     assert tabs[1].views[0].entities == ("/torque/new_thing",)   # nothing renamed gets lost
+
+
+def test_a_third_chain_brings_its_own_display(tmp_path, monkeypatch):
+    """A chain's display is all the sink and the layout know of it: no edit of pipeline/."""
+    import dataclasses
+
+    from pipeline import Chunk
+    from pipeline.display import ChainDisplay, Guide, tab
+    from pipeline.rerun_sink import RerunSink
+    from pipeline.rerun_viewer import RerunTargets, open_recording
+    vibration = ChainDisplay(
+        tabs=lambda entities, sections, known: [t for t in [tab(
+            "Vibration", entities, [("Casing level (g)", ["/vib/level", "/vib/limit"], "series")], known)] if t],
+        colours={"level": (1, 2, 3)}, steps=frozenset({"level"}), label_prefixes=("/vib/",),
+        scope="/vib/", guides=lambda sections: [Guide("/vib/limit", "limit", (9, 9, 9), 4.0)])
+    real = chains.registered()
+    third = dataclasses.replace(real[0], name="vibration", table="vibration", display=vibration)
+    monkeypatch.setattr(chains, "registered", lambda: (*real, third))
+    rec, _ = open_recording(RerunTargets(save=tmp_path / "v.rrd"))
+    sink = RerunSink(rec)
+    sink.write(Chunk("/vib/level", 0, 100.0, np.arange(200.0)))
+    sink.close()
+    rows = rrd_rows(tmp_path / "v.rrd")
+    assert rows["/vib/level"] == 200 and rows["/vib/limit"] == 2       # the guide over the span
+    t, v = rrd_column(tmp_path / "v.rrd", "/vib/limit")
+    assert t.tolist() == [0, 1_990_000_000] and v.tolist() == [4.0, 4.0]
+    containers, views = rrd_blueprint(tmp_path / "v.rrd")
+    assert "Vibration" in containers and "Casing level (g)" in views and "Other" not in containers
+    assert sink.style.label("/vib/level") == "level" and sink.style.colour("/vib/level") == (1, 2, 3)
 
 
 def test_minmax_keeps_extremes_in_time_order():
     vals = np.array([3.0, 9.0, -1.0, 4.0, np.nan, np.nan, 5.0, 2.0, 2.0, 7.0])
     events = np.array([0, 1, 2, 3, 4, 5, 8, 9, 10, 11])          # buckets of 4: 0 0 0 0 1 1 2 2 2 2
-    s = _Series("/e", 1e9, 4)
+    s = Series("/e", 1e9, 4)
     s.add_events(events, vals)
     idx, val = s.take(False)                                      # the last bucket may still grow
     assert idx.tolist() == [1, 2, 4] and np.array_equal(val, [9.0, -1.0, np.nan], equal_nan=True)
     idx, val = s.take(True)
     assert idx.tolist() == [9, 11] and val.tolist() == [2.0, 7.0]
-    s = _Series("/r", 1000.0, 8)                                  # runs 0-2 and 6-8: a gap
+    s = Series("/r", 1000.0, 8)                                  # runs 0-2 and 6-8: a gap
     s.add_run(0, vals[:3])
     s.add_run(6, vals[3:6])
     idx, val = s.take(True)
@@ -127,7 +157,7 @@ def test_budget_decimation_is_chunking_invariant_and_keeps_extremes():
     rate, budget = 100_000.0, 1000.0
 
     def run(cuts, flushes):
-        s = _Series("/x", rate, int(np.ceil(2 * rate / budget)))
+        s = Series("/x", rate, int(np.ceil(2 * rate / budget)))
         out_i, out_v = [], []
         edges = [0, *cuts, len(x)]
         for k, (a, b) in enumerate(zip(edges, edges[1:])):
@@ -155,7 +185,7 @@ def test_budget_decimation_is_chunking_invariant_and_keeps_extremes():
     t = np.cumsum(rng.integers(1, 20, len(x)))
     ev = []
     for cuts in ([], sorted(rng.integers(0, len(x), 40).tolist())):
-        s = _Series("/e", 1e9, 500)
+        s = Series("/e", 1e9, 500)
         parts = []
         for a, b in zip([0, *cuts], [*cuts, len(x)]):
             s.add_events(t[a:b], x[a:b])
@@ -262,7 +292,8 @@ def test_serve_binds_to_localhost_and_stops_at_ctrl_c(recording, tmp_path):
     import urllib.request
     path, _ = recording
     grpc, web = free_port(), free_port()
-    launcher = ("import sys, pipeline.replay as r, rerun_helpers as h; r.build_stages = h.fake_stages; "
+    launcher = ("import sys, pipeline.chains as c, pipeline.testing as t, rerun_helpers as h; "
+                "c.registered = t.stand_in_chains(h.fake_stages); "
                 "from pipeline.cli import main; sys.exit(main(sys.argv[1:]))")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
     proc = subprocess.Popen([sys.executable, "-c", launcher, "replay", str(path), "--out", str(tmp_path / "r.mcap"),
@@ -291,7 +322,8 @@ def test_serve_binds_to_localhost_and_stops_at_ctrl_c(recording, tmp_path):
 
 def test_rows_sharing_an_instant_are_a_table_not_decimated(tmp_path):
     from pipeline import EventChunk
-    from pipeline.rerun_sink import RerunSink, RerunTargets, open_recording
+    from pipeline.rerun_sink import RerunSink
+    from pipeline.rerun_viewer import RerunTargets, open_recording
     rec, _ = open_recording(RerunTargets(save=tmp_path / "t.rrd"))
     sink = RerunSink(rec, budget=10)
     blocks, blades = 50, 12
@@ -309,7 +341,7 @@ def test_rows_sharing_an_instant_are_a_table_not_decimated(tmp_path):
 
 
 def test_problems_of_the_recording_show_as_a_diagnostics_log(tmp_path, monkeypatch):
-    monkeypatch.setattr(replay_module, "build_stages", fake_stages)
+    monkeypatch.setattr(chains, "registered", stand_in_chains(fake_stages))
     path, rrd = tmp_path / "gap.mcap", tmp_path / "gap.rrd"
     ch = bench_channels(0.3)
     write_recording(path, ch, rig_text=RIG, drop={"/tach1/raw": {5}, "/tach2/raw": {5}})

@@ -20,7 +20,7 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     from ..errors import UserError
     from ..mcap_source import McapSource
-    from ..replay import recording_rig
+    from ..plan import recording_rig
     from stages.clearance.calibrate import calibrated_rig
 
     if not args.recording.exists():

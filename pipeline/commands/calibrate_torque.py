@@ -66,7 +66,7 @@ def run(args) -> int:
 
     from ..errors import UserError
     from ..mcap_source import McapSource
-    from ..replay import recording_rig
+    from ..plan import recording_rig
     from ..rig import dump_rig
 
     if not args.recording.exists():

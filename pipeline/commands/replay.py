@@ -25,8 +25,8 @@ def add_arguments(p) -> None:
     p.add_argument("--raw", action="store_true", help="also write the raw input signals")
     p.add_argument("--compression", choices=["none", "lz4", "zstd"], default="lz4")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    from .. import follow, rerun_sink
-    rerun_sink.add_arguments(p)
+    from .. import follow, rerun_options
+    rerun_options.add_arguments(p)
     follow.add_arguments(p)
 
 
@@ -41,22 +41,20 @@ def run(args) -> int:
     if not args.recording.exists() and not args.follow:
         raise UserError(f"{args.recording}: no such file")
     out = args.out or Path(args.recording.stem + ".results.mcap")
+    from ..plan import plan_replay
     from ..reliability import ReplayInterrupted
-    from ..rerun_sink import RerunOutput
+    from ..rerun_options import RerunOutput, check_arguments
 
+    check_arguments(args)
     command = shlex.join(["rotorscope", *sys.argv[1:]])
     if args.follow:
         from ..follow import wait_for_data
         wait_for_data(args.recording, args.follow_timeout)
-    rig = args.rig
-    if args.rerun or args.rerun_connect or args.rerun_serve or args.rerun_spawn:
-        from ..mcap_source import McapSource
-        from ..replay import recording_rig
-        rig = recording_rig(McapSource(args.recording), args.rig)  # the sink needs it first
-    live = RerunOutput(args, rig, command=command)
+    plan = plan_replay(args.recording, args.rig)
+    live = RerunOutput(args, plan, command=command)
     try:
         try:
-            stats = replay(args.recording, rig=rig, out=out, start_s=args.start, end_s=args.end,
+            stats = replay(plan, out=out, start_s=args.start, end_s=args.end,
                            chunk_ms=args.chunk_ms, raw=args.raw, topics=args.topics,
                            command=command, quiet=args.quiet, compression=args.compression,
                            raw_sinks=live.sinks, realtime=args.realtime, follow=args.follow,

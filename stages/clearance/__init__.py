@@ -3,6 +3,7 @@
 from pipeline.chains import ChainSpec
 from pipeline.rig import Calibration, ProbeRig
 
+from .display import DISPLAY
 from .settings import DetectSettings, EstimateSettings, NumberingSettings
 
 
@@ -13,6 +14,7 @@ def _build(section):
 
 CHAIN = ChainSpec(
     name="clearance", table="clearance.probe",
+    display=DISPLAY,
     settings={"": (ProbeRig, DetectSettings, NumberingSettings, EstimateSettings),
               "calibration": (Calibration,)},
     build=_build,

@@ -4,6 +4,7 @@ from pipeline.chains import ChainSpec
 from pipeline.rig import TorqueRig
 from pipeline.settings import SettingsError
 
+from .display import DISPLAY
 from .model import rig_inertia_factor
 from .settings import PhaseSettings, SeparateSettings, TorqueOutput, TrackerSettings
 
@@ -23,6 +24,7 @@ def _check(section: TorqueRig) -> None:
 
 CHAIN = ChainSpec(
     name="torque", table="torque",
+    display=DISPLAY,
     settings={"": (TorqueRig, TorqueOutput, SeparateSettings, PhaseSettings),
               "tracker": (TrackerSettings,)},
     build=_build,
