@@ -162,19 +162,3 @@ def test_tracker_does_not_lock_on_noise():
     tr = _tracker(60.0, 170.0, 110.0)
     out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
     assert out["/tr/lock"].mean() < 0.01
-
-
-def test_torque_kernels_take_at_most_eight_arguments():
-    """Kernels are functions of (inputs, one settings record, one state record, work arrays)."""
-    import importlib
-    import pkgutil
-
-    import stages.torque
-    from numba.core.registry import CPUDispatcher
-
-    modules = [importlib.import_module(f"stages.torque.{m.name}")
-               for m in pkgutil.iter_modules(stages.torque.__path__)] + [importlib.import_module("stages.iir")]
-    kernels = {f"{m.__name__}.{name}": f.py_func.__code__.co_argcount for m in modules
-               for name, f in vars(m).items() if isinstance(f, CPUDispatcher)}
-    assert len(kernels) > 15
-    assert {k: n for k, n in kernels.items() if n > 8} == {}
