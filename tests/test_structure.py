@@ -1,9 +1,32 @@
-"""House rules checked on the whole code: no module outside tests/ is over 400 lines."""
+"""House rules checked on the whole code: kernels take at most eight arguments (inputs, one
+settings record, one state record, work arrays), and no module outside tests/ is over 400 lines."""
 
+import importlib
+import pkgutil
 from pathlib import Path
 
+import pipeline
+import stages
+
 ROOT = Path(__file__).resolve().parents[1]
+MAX_KERNEL_ARGS = 8
 MAX_LINES = 400
+
+
+def _modules(package) -> list:
+    return [importlib.import_module(m.name) for m in
+            pkgutil.walk_packages(package.__path__, package.__name__ + ".")
+            if not m.name.endswith("__main__")]
+
+
+def test_kernels_take_at_most_eight_arguments():
+    from numba.core.registry import CPUDispatcher
+
+    kernels = {f"{m.__name__}.{name}": f.py_func.__code__.co_argcount
+               for m in _modules(stages) + _modules(pipeline) if not m.__name__.startswith("pipeline.sim")
+               for name, f in vars(m).items() if isinstance(f, CPUDispatcher) and f.__module__ == m.__name__}
+    assert len(kernels) > 40
+    assert {k: n for k, n in kernels.items() if n > MAX_KERNEL_ARGS} == {}
 
 
 def test_no_module_outside_tests_is_over_400_lines():
