@@ -1,11 +1,25 @@
-"""rotorscope's framework: chunks, the stage protocol, composition, MCAP source and sink."""
+"""rotorscope's framework: chunks, the stage protocol, composition, MCAP source and sink.
+
+The names below are imported on first use, so that ``rotorscope`` starts (and handles Ctrl-C)
+before numpy and numba are loaded.
+"""
+
+import importlib
 
 __version__ = "0.1.0"
 
 from . import _numba_cache  # noqa: F401,E402  (numba's cache dir, before numba is imported)
-from .chunk import Chunk, EventChunk, concat, index_to_ns, ns_to_index  # noqa: E402
-from .graph import Aligner, Pipeline, PipelineError, collect  # noqa: E402
-from .stage import Stage, run_stage  # noqa: E402
 
-__all__ = ["Aligner", "Chunk", "EventChunk", "Pipeline", "PipelineError", "Stage", "collect",
-           "concat", "index_to_ns", "ns_to_index", "run_stage", "__version__"]
+#: public name -> the module that defines it
+_LAZY = {"Chunk": "chunk", "EventChunk": "chunk", "concat": "chunk", "index_to_ns": "chunk",
+         "ns_to_index": "chunk", "Aligner": "graph", "Pipeline": "graph",
+         "PipelineError": "graph", "collect": "graph", "Stage": "stage", "run_stage": "stage"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = [*sorted(_LAZY), "__version__"]

@@ -13,12 +13,16 @@ clipped carrier gives one line per clipped stretch, not one per clipped peak.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import asdict, dataclass
 from typing import Callable
 
 from .chunk import NS_PER_S
 
 DIAGNOSTICS_TOPIC = "/diagnostics"
+#: characters a recording's strings (topic names, metadata) must not send to a terminal raw:
+#: C0/C1 controls (escape sequences) and the bidirectional overrides
+_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\u200e\u200f\u202a-\u202e\u2066-\u2069]")
 DIAGNOSTIC_SCHEMA_NAME = "rotorscope.Diagnostic"
 
 #: every kind of problem, with what the reader of the results should know about it
@@ -78,7 +82,7 @@ class Diagnostic:
     def line(self, origin_ns: int | None) -> str:
         """The one stderr line: ``rotorscope: gap: /tach1/raw at 1.234567 s: ...``."""
         where = f"{self.topic} " if self.topic else ""
-        return f"rotorscope: {self.kind}: {where}at {self.time_s(origin_ns):.6f} s: {self.detail}"
+        return printable(f"rotorscope: {self.kind}: {where}at {self.time_s(origin_ns):.6f} s: {self.detail}")
 
     def to_json(self, origin_ns: int | None) -> bytes:
         d = asdict(self)
@@ -90,6 +94,11 @@ class Diagnostic:
         d = json.loads(data)
         d.pop("time_s", None)
         return Diagnostic(**d)
+
+
+def printable(text: str) -> str:
+    """``text`` with control characters shown escaped (``\\x1b``), safe to print on a terminal."""
+    return _UNPRINTABLE.sub(lambda m: m.group().encode("unicode_escape").decode("ascii"), text)
 
 
 Report = Callable[[Diagnostic], None]
@@ -150,4 +159,4 @@ class Coalescer:
 
 
 __all__ = ["Coalescer", "DIAGNOSTICS_TOPIC", "DIAGNOSTIC_SCHEMA", "DIAGNOSTIC_SCHEMA_NAME",
-           "Diagnostic", "KINDS", "Report"]
+           "Diagnostic", "KINDS", "Report", "printable"]

@@ -25,6 +25,7 @@ import numpy as np
 
 from .chunk import NS_PER_S
 from .errors import UserError
+from .paths import Output, check_file
 from .regress import CONTRACT_PATTERNS
 
 FORMATS = ("csv", "parquet")
@@ -117,6 +118,7 @@ def write(path: str | Path, out_dir: str | Path, fmt: str = "csv",
     written = []
     for name, table in found.items():
         f = out_dir / f"{name}.{fmt}"
+        check_file(Output(f, "--out-dir"), [Path(path)])
         try:
             if fmt == "csv":
                 pcsv.write_csv(table, f)

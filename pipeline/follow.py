@@ -27,7 +27,7 @@ from mcap.stream_reader import breakup_chunk
 
 from .chunk import Chunk, EventChunk
 from .diagnostics import Coalescer, Diagnostic
-from .mcap_records import MAGIC, RECORD_HEADER
+from .mcap_records import MAGIC, RECORD_HEADER, Damaged, decompress, parse_chunk_header
 from .mcap_source import McapSource, RecordingError, RecordingReader
 from .proto import BLADE_PASSAGES, SAMPLE_CHUNK
 from .rechunk import Rechunker
@@ -180,10 +180,22 @@ class FollowSource(RecordingReader):
             out.extend(self._parse(opcode, body))
         return out
 
+    def _chunk(self, body: bytes) -> list:
+        """A chunk's records, decompressed with the cap of :func:`pipeline.mcap_records.decompress`
+        (a damaged chunk is a ``corrupt`` problem and gives none)."""
+        try:
+            h = parse_chunk_header(body)
+            data = decompress(h.compression, body[h.data_pos:h.data_pos + h.data_len], h.size)
+        except Damaged as e:
+            self._problems.note("corrupt", "", self.position_ns, f"the chunk ending at byte "
+                                f"{self._offset} is damaged ({e}): its messages are skipped")
+            return []
+        return breakup_chunk(McapChunk("", data, h.end_ns, h.start_ns, 0, len(data)))
+
     def _parse(self, opcode: int, body: bytes) -> list:
         stream = ReadDataStream(BytesIO(body))
         if opcode == Opcode.CHUNK:
-            records = breakup_chunk(McapChunk.read(stream))
+            records = self._chunk(body)
             times = [r.log_time for r in records if isinstance(r, Message)]
             if self.origin_ns is None and times:
                 self.origin_ns = min(times)
@@ -233,13 +245,15 @@ def wait_for_data(path: Path, timeout_s: float, poll_s: float = DATA_POLL_S) -> 
 
 def add_arguments(p) -> None:
     """``--realtime``, ``--follow`` and ``--follow-timeout`` of ``rotorscope replay``."""
+    from .options import duration
+
     g = p.add_argument_group("live playback")
     g.add_argument("--realtime", action="store_true",
                    help="pace the replay at recording speed (for watching it in rerun)")
     g.add_argument("--follow", action="store_true",
                    help="process a recording that is still being written, waiting for each new "
                         "record; stop at its footer or after --follow-timeout without growth")
-    g.add_argument("--follow-timeout", type=float, default=FOLLOW_TIMEOUT_S, metavar="S",
+    g.add_argument("--follow-timeout", type=duration, default=FOLLOW_TIMEOUT_S, metavar="S",
                    help=f"with --follow: stop after S seconds without growth (default {FOLLOW_TIMEOUT_S:g})")
 
 

@@ -20,11 +20,10 @@ NAMES = {HEADER: "header", FOOTER: "footer", SCHEMA: "schema", CHANNEL: "channel
          MESSAGE: "message", CHUNK: "chunk", 0x07: "message index", 0x08: "chunk index",
          ATTACHMENT: "attachment", 0x0A: "attachment index", 0x0B: "statistics",
          METADATA: "metadata", 0x0D: "metadata index", 0x0E: "summary offset", DATA_END: "data end"}
-#: a chunk whose header claims more than MAX_INFLATION times its compressed size, plus
-#: INFLATION_SLACK bytes, is taken as damaged: a bad size field must not make the reader allocate
-#: without limit
-MAX_INFLATION = 64
-INFLATION_SLACK = 1 << 20
+#: decompressed data are read in pieces of this size, and never more than the chunk header's
+#: uncompressed size (plus one byte, to tell a longer stream): memory follows what the data
+#: really hold, whatever the compressed frame declares
+DECOMPRESS_PIECE = 1 << 20
 
 
 class Damaged(Exception):
@@ -73,21 +72,57 @@ class Body:
 
 
 def decompress(compression: str, data: bytes, size: int) -> bytes:
-    """The ``size`` bytes of a chunk's ``data``, compressed with ``compression`` ("" for none)."""
+    """The ``size`` bytes of a chunk's ``data``, compressed with ``compression`` ("" for none).
+
+    Streaming, with a cap: a frame that would give more than ``size`` bytes (a decompression
+    bomb, or a damaged size) stops one byte past it, so memory never exceeds what an honest
+    chunk of the header's size takes; :class:`Damaged` if the length differs from ``size``.
+    """
     if compression == "":
-        return bytes(data)
-    if size > MAX_INFLATION * len(data) + INFLATION_SLACK:
-        raise Damaged(f"implausible uncompressed size {size} for {len(data)} bytes")
-    try:
-        if compression == "zstd":
-            import zstandard
-            return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
-        if compression == "lz4":
-            import lz4.frame
-            return lz4.frame.decompress(bytes(data))
-    except Exception as e:  # each library has its own error types
-        raise Damaged(f"{compression} data do not decompress ({e})") from None
-    raise Damaged(f"unknown compression {compression!r}")
+        out = bytes(data)
+    elif compression in ("zstd", "lz4"):
+        try:
+            out = _capped(_reader(compression, bytes(data)), size + 1)
+        except Exception as e:  # each library has its own error types
+            raise Damaged(f"{compression} data do not decompress ({e})") from None
+    else:
+        raise Damaged(f"unknown compression {compression!r}")
+    what = compression or "uncompressed"
+    if len(out) > size:
+        raise Damaged(f"{what} data give more than the {size} bytes the chunk header says")
+    if len(out) < size:
+        raise Damaged(f"{what} data give {len(out)} bytes, the chunk header says {size}")
+    return out
+
+
+def _reader(compression: str, data: bytes):
+    """``read(n)``: up to ``n`` more decompressed bytes (b"" at the end)."""
+    if compression == "zstd":
+        import zstandard
+        return zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True).read
+    import lz4.frame
+    d = lz4.frame.LZ4FrameDecompressor()
+    state = {"data": data}
+
+    def read(n: int) -> bytes:
+        if d.eof:
+            return b""
+        piece = d.decompress(state["data"], max_length=n)
+        state["data"] = b""
+        return piece
+    return read
+
+
+def _capped(read, limit: int) -> bytes:
+    """At most ``limit`` bytes from ``read``, in pieces of :data:`DECOMPRESS_PIECE`."""
+    pieces, n = [], 0
+    while n < limit:
+        piece = read(min(DECOMPRESS_PIECE, limit - n))
+        if not piece:
+            break
+        pieces.append(piece)
+        n += len(piece)
+    return b"".join(pieces)
 
 
 @dataclass

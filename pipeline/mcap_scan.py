@@ -192,8 +192,6 @@ class McapScan:
         try:
             h = parse_chunk_header(body)
             data = decompress(h.compression, body[h.data_pos:h.data_pos + h.data_len], h.size)
-            if len(data) != h.size:
-                raise Damaged(f"{len(data)} bytes uncompressed, header says {h.size}")
             if h.crc and zlib.crc32(data) != h.crc:
                 raise Damaged("its CRC does not match")
             return self._chunk_records(data, pos, h.crc)

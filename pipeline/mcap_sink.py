@@ -5,15 +5,19 @@ samples (at most ``max_samples``, and at most ``max_span_s`` of recording time).
 whole seconds of the signal's grid, and each time the recording time written passes a whole
 second the MCAP chunk in progress is finished and the file flushed, so that a replay killed at
 any moment leaves a file readable (linearly, see :mod:`pipeline.mcap_scan`) up to the last
-second or so. Problems found in the recording go to ``/diagnostics`` as JSON messages
-(:mod:`pipeline.diagnostics`). The rig and the command line travel in the file: the rig as the
-``rig.toml`` attachment, the command as metadata.
+second or so; the header, the rig and the metadata are on disk from the start. Messages go into
+the file in log-time order: each waits until no topic being written can still give an earlier
+one (topics lag one another by the chains' latencies). Problems found in the recording go to
+``/diagnostics`` as JSON messages (:mod:`pipeline.diagnostics`). The rig and the command line
+travel in the file: the rig as the ``rig.toml`` attachment (its times are 0, so that the same
+data make the same file), the command as metadata. The file is locked while it is written
+(:func:`pipeline.paths.open_output`).
 """
 
 from __future__ import annotations
 
+import heapq
 import math
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +29,7 @@ from .chunk import NS_PER_S, Chunk, EventChunk, index_to_ns
 from .codec import encode_passages, encode_samples
 from .diagnostics import DIAGNOSTIC_SCHEMA, DIAGNOSTIC_SCHEMA_NAME, DIAGNOSTICS_TOPIC, Diagnostic
 from .mcap_source import RIG_ATTACHMENT
+from .paths import open_output
 from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK
 
 #: a topic not written for this long (recording time) no longer holds back the flushes
@@ -48,7 +53,13 @@ class _Buffer:
     origin_ns: int = 0
     dtype: np.dtype | None = None
     sequence: int = 0
-    end_ns: int | None = None   # end of the last samples handed in
+    end_ns: int | None = None   # end of the last samples (or passage) handed in
+
+    def next_ns(self) -> int | None:
+        """The earliest log time this topic can still write (None: nothing handed in yet)."""
+        if self.count:
+            return index_to_ns(self.origin_ns, self.start, self.rate_hz)
+        return self.end_ns
 
 
 class McapSink:
@@ -60,7 +71,7 @@ class McapSink:
         self.path = Path(path)
         self.topics = None if topics is None else set(topics)
         self.max_samples, self.max_span_s = max_samples, max_span_s
-        self._file = open(self.path, "wb")
+        self._file = open_output(self.path)
         self._writer = Writer(self._file, compression=COMPRESSION[compression], chunk_size=CHUNK_BYTES)
         self._writer.start(profile="", library=f"rotorscope {__version__}")
         self._schema = {
@@ -71,7 +82,8 @@ class McapSink:
         self._diagnostics: int | None = None
         self._synced_s: int | None = None   # whole seconds of recording on disk
         self.written_ns: int | None = None  # latest recording time handed to the writer
-        now = time.time_ns()
+        self._held: list[tuple[int, int, int, bytes, int]] = []   # messages waiting, by log time
+        self._serial = 0
         meta = {"version": __version__}
         if command:
             meta["command"] = command
@@ -79,7 +91,8 @@ class McapSink:
             meta["source"] = source
         self._writer.add_metadata("rotorscope", meta)
         if rig_text is not None:
-            self._writer.add_attachment(now, 0, RIG_ATTACHMENT, "application/toml", rig_text.encode())
+            self._writer.add_attachment(0, 0, RIG_ATTACHMENT, "application/toml", rig_text.encode())
+        self._writer.flush()   # a replay killed at once still leaves a file that says what it was
         self._closed = False
 
     def _channel(self, topic: str, schema: str) -> int:
@@ -128,8 +141,8 @@ class McapSink:
         """
         if self.written_ns is None:
             return None
-        active = [b.end_ns for b in self._buffers.values()
-                  if b.end_ns is not None and b.end_ns >= self.written_ns - STALE_S * NS_PER_S]
+        active = [b.end_ns for b in self._buffers.values() if b.dtype is not None
+                  and b.end_ns is not None and b.end_ns >= self.written_ns - STALE_S * NS_PER_S]
         return min(active) if active else self.written_ns
 
     def _sync(self, t_ns: int, origin_ns: int) -> None:
@@ -142,6 +155,7 @@ class McapSink:
             self._synced_s = s
         elif s > self._synced_s or (self.written_ns - origin_ns) // NS_PER_S > self._synced_s + 1:
             self._synced_s = max(s, self._synced_s + 1)
+            self._release()
             self._writer.flush()
 
     def write_diagnostic(self, d: Diagnostic, origin_ns: int | None) -> None:
@@ -150,16 +164,37 @@ class McapSink:
             sid = self._writer.register_schema(DIAGNOSTIC_SCHEMA_NAME, "jsonschema", DIAGNOSTIC_SCHEMA)
             self._diagnostics = self._writer.register_channel(DIAGNOSTICS_TOPIC, "json", sid)
         t = max(0, d.t_ns)
-        self._writer.add_message(self._diagnostics, t, d.to_json(origin_ns), t)
+        self._hold(self._diagnostics, t, d.to_json(origin_ns), 0)
+        self._release()
 
     def _flush(self, b: _Buffer) -> None:
         if not b.count:
             return
         x = b.parts[0] if len(b.parts) == 1 else np.concatenate(b.parts)
         t0 = index_to_ns(b.origin_ns, b.start, b.rate_hz)
-        self._writer.add_message(b.channel_id, t0, encode_samples(t0, b.rate_hz, b.unit, x), t0, b.sequence)
+        self._hold(b.channel_id, t0, encode_samples(t0, b.rate_hz, b.unit, x), b.sequence)
         b.sequence += 1
         b.parts, b.count = [], 0
+        self._release()
+
+    def _hold(self, channel_id: int, log_time: int, data: bytes, sequence: int) -> None:
+        heapq.heappush(self._held, (log_time, self._serial, channel_id, data, sequence))
+        self._serial += 1
+
+    def _release(self, everything: bool = False) -> None:
+        """Write the held messages no topic being written can still precede."""
+        if everything:
+            upto = None
+        else:
+            stale = (self.written_ns or 0) - STALE_S * NS_PER_S
+            nexts = [n for b in self._buffers.values()
+                     if (n := b.next_ns()) is not None and (b.end_ns or 0) >= stale]
+            upto = min(nexts) if nexts else None
+            if upto is None and self._buffers:
+                return
+        while self._held and (upto is None or self._held[0][0] <= upto):
+            t, _, cid, data, seq = heapq.heappop(self._held)
+            self._writer.add_message(cid, t, data, t, seq)
 
     def _write_events(self, ev: EventChunk) -> None:
         b = self._buffers.get(ev.signal)
@@ -170,18 +205,23 @@ class McapSink:
         cols = dict(ev.fields)
         cols["t_ns"] = ev.t_ns
         t0 = int(cols["t_ns"][0])
-        self._writer.add_message(b.channel_id, t0, encode_passages(cols), t0, b.sequence)
+        self._hold(b.channel_id, t0, encode_passages(cols), b.sequence)
         b.sequence += 1
+        b.end_ns = int(cols["t_ns"][-1]) + 1
+        self._release()
         self._sync(int(cols["t_ns"][-1]), ev.origin_ns)
 
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
-        for b in self._buffers.values():
-            self._flush(b)
-        self._writer.finish()
-        self._file.close()
+        try:
+            for b in self._buffers.values():
+                self._flush(b)
+            self._release(everything=True)
+            self._writer.finish()
+        finally:
+            self._file.close()
 
     def __enter__(self):
         return self

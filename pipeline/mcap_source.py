@@ -10,8 +10,8 @@ about its recording, shared with :class:`pipeline.follow.FollowSource`.
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict
+import os
+from collections import Counter
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
@@ -21,20 +21,21 @@ from .chunk import Chunk, EventChunk, NS_PER_S
 from .codec import CodecError, decode_samples
 from .diagnostics import Coalescer, Diagnostic
 from .errors import UserError
-from .mcap_records import MAGIC
+from .mcap_records import CHUNK, MAGIC, RECORD_HEADER
 from .mcap_scan import McapScan, Problem, time_ordered
 from .proto import BLADE_PASSAGES, SAMPLE_CHUNK
 from .quality import QualityConfig
-from .rechunk import ChannelState, Rechunker
+from .rechunk import ChannelState, Rechunker, message_problem
 
 RIG_ATTACHMENT = "rig.toml"
 #: messages are assumed shorter than this when seeking to ``--start``
 MAX_MESSAGE_SPAN_NS = 10 * NS_PER_S
 #: a channel ending this much (or one message span) before the others is reported
 MIN_EARLY_END_NS = NS_PER_S // 20
-#: the data's end is taken from this many of the last messages (the summary knows only when the
-#: last messages start, not how many samples they hold)
-END_MESSAGES = 64
+#: the data's end is taken from at most this many chunks: for each channel the one that holds
+#: its last message (the summary knows only when the last messages start, not how many samples
+#: they hold)
+END_CHUNKS = 16
 
 
 class RecordingError(UserError, ValueError):
@@ -75,6 +76,7 @@ class RecordingReader:
         self.channels: dict[str, ChannelState] = {}  # what was read of each channel
         self.diagnostics: list[Diagnostic] = []
         self.position_ns: int | None = None          # the latest message time read
+        self.message_counts: Counter[str] = Counter()  # messages read per topic, any schema
 
     @property
     def rig_text(self) -> str | None:
@@ -86,6 +88,12 @@ class RecordingReader:
         if self.origin_ns is None or self.end_ns is None:
             return 0.0
         return (self.end_ns - self.origin_ns) / NS_PER_S
+
+    def seconds_read(self) -> float:
+        """Recording time from the origin to the latest message read."""
+        if self.origin_ns is None or self.position_ns is None:
+            return 0.0
+        return (self.position_ns - self.origin_ns) / NS_PER_S
 
     def sample_topics(self) -> list[str]:
         return [t for t, s in self.available.items() if s == SAMPLE_CHUNK]
@@ -137,6 +145,7 @@ class McapSource(RecordingReader):
 
     # -- the summary ---------------------------------------------------------------------
     def _read_summary(self) -> None:
+        self.index_problem: str | None = None   # why a summary's chunk index was not used
         with _open(self.path) as f:
             self.summary = None
             try:
@@ -144,6 +153,8 @@ class McapSource(RecordingReader):
             except Exception:  # no footer, or a damaged summary: read linearly
                 self.summary = None
             if self.summary is not None and self.summary.chunk_indexes:
+                self.index_problem = self._bad_index(f)
+            if self.summary is not None and self.summary.chunk_indexes and not self.index_problem:
                 s = self.summary
                 for ch in s.channels.values():
                     schema = s.schemas.get(ch.schema_id)
@@ -157,20 +168,50 @@ class McapSource(RecordingReader):
                 self.summary = None
                 self._scan_channels(f)
 
+    def _bad_index(self, f) -> str | None:
+        """Why the summary's chunk index cannot be trusted (an entry that points to no chunk
+        record of its length), or None."""
+        size = os.fstat(f.fileno()).st_size
+        for ci in self.summary.chunk_indexes:
+            pos = ci.chunk_start_offset
+            head = b""
+            if 0 <= pos < size:
+                f.seek(pos)
+                head = f.read(RECORD_HEADER)
+            ok = len(head) == RECORD_HEADER and head[0] == CHUNK
+            length = int.from_bytes(head[1:], "little") if ok else 0
+            if not ok or RECORD_HEADER + length != ci.chunk_length or pos + ci.chunk_length > size:
+                return (f"the summary's chunk index is damaged (its entry for the chunk of "
+                        f"{ci.message_start_time} ns points to no chunk at byte {pos}): the file "
+                        "is read linearly instead")
+        return None
+
     def _data_end_ns(self, f) -> int:
-        """End of the samples of the last messages (the summary knows only when they start)."""
+        """End of the samples of the last messages (the summary knows only when they start):
+        from the chunk holding each channel's last message (:data:`END_CHUNKS` at most)."""
+        s = self.summary
+        last: dict[int, object] = {}
+        for ci in s.chunk_indexes:
+            for cid in ci.message_index_offsets or {None: 0}:
+                if cid not in last or ci.message_end_time > last[cid].message_end_time:
+                    last[cid] = ci
+        chosen = sorted({c.chunk_start_offset: c for c in last.values()}.values(),
+                        key=lambda c: c.message_end_time)[-END_CHUNKS:]
+        scan = McapScan(f)
+        scan.schemas.update({k: v.name for k, v in s.schemas.items()})
+        scan.channels.update({k: (c.topic, c.schema_id) for k, c in s.channels.items()})
         end = 0
-        f.seek(0)
-        try:
-            for n, (schema, _, m) in enumerate(make_reader(f).iter_messages(reverse=True)):
-                if n >= END_MESSAGES:
-                    break
-                if schema is not None and schema.name == SAMPLE_CHUNK:
+        for g in scan.indexed(chosen):
+            for m in g.messages:
+                ch = scan.channels.get(m.channel_id)
+                if ch is None or scan.schemas.get(ch[1]) != SAMPLE_CHUNK:
+                    continue
+                try:
                     t0, rate, _, x = decode_samples(m.data)
-                    if rate > 0 and math.isfinite(rate):
-                        end = max(end, t0 + round(len(x) * NS_PER_S / rate))
-        except Exception:  # a damaged tail: the messages' start times will do
-            pass
+                except CodecError:
+                    continue
+                if message_problem(t0, rate, m.log_time) is None:
+                    end = max(end, t0 + round(len(x) * NS_PER_S / rate))
         return end
 
     def _scan_channels(self, f) -> None:
@@ -249,7 +290,7 @@ class McapSource(RecordingReader):
     def __iter__(self) -> Iterator[Chunk | EventChunk]:
         topics = self.topics if self.topics is not None else [
             t for t, s in self.available.items() if s in (SAMPLE_CHUNK, BLADE_PASSAGES)]
-        self.channels, self.diagnostics = {}, []
+        self.channels, self.diagnostics, self.message_counts = {}, [], Counter()
         self._coalesce = Coalescer(self._report)
         if self.origin_ns is None:
             with _open(self.path) as f:
@@ -258,6 +299,8 @@ class McapSource(RecordingReader):
             self._coalesce.flush()
             self._report(Diagnostic("no_data", "", 0, "no message could be read"))
             return
+        if self.index_problem:
+            self._report(Diagnostic("corrupt", "", self.origin_ns, self.index_problem))
         origin = self.origin_ns
         lo_ns = None if self.start_s is None else origin + round(self.start_s * NS_PER_S)
         hi_ns = None if self.end_s is None else origin + round(self.end_s * NS_PER_S)
@@ -283,6 +326,7 @@ class McapSource(RecordingReader):
                                             f"{m.channel_id}, whose definition was lost: skipped")
                     continue
                 topic = ch[0]
+                self.message_counts[topic] += 1
                 if topic not in wanted:
                     continue
                 if m.log_time > self.position_ns + self._coalesce.merge_ns:
@@ -317,7 +361,8 @@ class McapSource(RecordingReader):
                                         " s before the other channels' end", last - e))
 
     def rates(self, topics: Iterable[str]) -> dict[str, float]:
-        """The rate of each SampleChunk topic, from its first readable message."""
+        """The rate of each SampleChunk topic, from its first readable message (the first one
+        the source keeps: :func:`pipeline.rechunk.message_problem`)."""
         want = {t for t in topics if self.available.get(t) == SAMPLE_CHUNK}
         out: dict[str, float] = {}
         if not want or self.origin_ns is None:
@@ -328,10 +373,10 @@ class McapSource(RecordingReader):
                 topic = scan.channels.get(m.channel_id, ("", 0))[0]
                 if topic in want and topic not in out:
                     try:
-                        rate = decode_samples(m.data).rate_hz
+                        t0, rate, _, _ = decode_samples(m.data)
                     except CodecError:
                         continue
-                    if rate > 0 and math.isfinite(rate):
+                    if message_problem(t0, rate, m.log_time, self.origin_ns) is None:
                         out[topic] = rate
                     if len(out) == len(want):
                         break
@@ -349,30 +394,4 @@ class McapSource(RecordingReader):
         return min(1.0, max(0.0, (at - lo) / (hi - lo)))
 
 
-def describe(path: str | Path) -> dict:
-    """Everything ``rotorscope info`` prints: channels with rates, durations and gaps; the rig."""
-    src = McapSource(path)
-    if src.origin_ns is None:
-        raise RecordingError(f"{src.path}: no message could be read")
-    for _ in src:
-        pass
-    chans = []
-    for topic, schema in src.available.items():
-        st = src.channels.get(topic)
-        row = {"topic": topic, "schema": schema, "messages": 0, "samples": 0}
-        if st is not None:
-            row.update(messages=st.messages, samples=st.samples, rate_hz=st.rate_hz, unit=st.unit,
-                       dtype=st.dtype, gaps=st.gaps, overlaps=st.overlaps)
-            if schema == SAMPLE_CHUNK and st.first_index is not None:
-                row["start_s"] = st.first_index / st.rate_hz
-                row["duration_s"] = (st.next_index - st.first_index) / st.rate_hz
-        chans.append(row)
-    return {"path": str(src.path), "origin_ns": src.origin_ns, "duration_s": src.duration_s,
-            "channels": chans, "attachments": {k: len(v) for k, v in src.attachments.items()},
-            "metadata": src.metadata, "rig_text": src.rig_text,
-            "indexed": src.summary is not None,
-            "diagnostics": [{**asdict(d), "time_s": d.time_s(src.origin_ns or 0)}
-                            for d in src.diagnostics]}
-
-
-__all__ = ["McapSource", "RIG_ATTACHMENT", "RecordingError", "RecordingReader", "describe"]
+__all__ = ["McapSource", "RIG_ATTACHMENT", "RecordingError", "RecordingReader"]

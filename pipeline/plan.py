@@ -6,9 +6,10 @@ recording's summary through the chain registry (:mod:`pipeline.chains`):
 
 - every channel the rig names must be in the recording as a ``SampleChunk`` channel (else one
   clear error, before any work);
-- which chains run: a stage reading several recording channels at different rates cannot be fed
-  (its inputs are aligned sample by sample), so its whole chain is left out, reported as a
-  ``rate_mismatch`` diagnostic; the other chains run (none left is an error);
+- which chains run: a stage aligning several inputs sample by sample cannot be fed when the
+  recording channels they come from (traced back through the stages that make them) disagree
+  in rate, so its whole chain is left out, reported as a ``rate_mismatch`` diagnostic; the
+  other chains run (none left is an error);
 - the recording channels the chains that run read, and which of them get the sample-quality
   checks of :mod:`pipeline.quality` (the chains' analog inputs: tachometers, probe codes; a
   once-per-revolution TTL, flat by nature, does not);
@@ -35,6 +36,10 @@ from .proto import BLADE_PASSAGES, SAMPLE_CHUNK
 from .rig import Rig, load_rig, parse_rig
 from .stage import Stage
 
+#: the most of a recording's other channels (a simulator's truth) a replay reads for the viewer:
+#: each is an entity in rerun, and a recording of 50 000 channels would take gigabytes there
+MAX_OTHERS = 256
+
 
 @dataclass(frozen=True)
 class PlannedChain:
@@ -58,9 +63,11 @@ class ReplayPlan:
     chains: tuple[PlannedChain, ...]     # the chains that run
     inputs: tuple[str, ...]              # the recording channels they read, in dependency order
     checked: tuple[str, ...]             # of those, the ones that get the sample-quality checks
-    others: tuple[str, ...]              # the recording's other SampleChunk/BladePassages channels
+    others: tuple[str, ...]              # the recording's other SampleChunk/BladePassages
+                                         # channels (at most MAX_OTHERS of them)
     diagnostics: tuple[Diagnostic, ...]  # found while planning (chains left out)
     displays: Displays                   # each chain's display with its rig sections
+    others_left_out: int = 0             # other channels beyond MAX_OTHERS
 
     def stages(self) -> list[Stage]:
         """Fresh stages of every chain that runs (stages keep state: one list per run)."""
@@ -93,12 +100,12 @@ def resolve(rig: Rig, source: McapSource) -> ReplayPlan:
     _check_channels(named, source)
     built = [(PlannedChain(spec, section), spec.build(section)) for spec, section in named]
     stages = [st for _, chain in built for st in chain]
-    produced = {o for st in stages for o in st.outputs}
-    rates = source.rates({n for st in stages for n in st.inputs if n not in produced})
+    producer = {o: st for st in stages for o in st.outputs}
+    rates = source.rates({n for st in stages for n in st.inputs if n not in producer})
     kept: list[tuple[PlannedChain, list[Stage]]] = []
     dropped: list[Diagnostic] = []
     for planned, chain in built:
-        bad = _mixed_rates(chain, rates, produced)
+        bad = _mixed_rates(chain, rates, producer)
         if bad is None:
             kept.append((planned, chain))
             continue
@@ -111,21 +118,38 @@ def resolve(rig: Rig, source: McapSource) -> ReplayPlan:
         raise UserError(f"{source.path}: nothing to replay: {'; '.join(d.detail for d in dropped)}")
     inputs = source_signals(st for _, chain in kept for st in chain)
     analog = {c for spec, section in named for c in spec.analog(section)}
+    others = tuple(t for t, s in source.available.items()
+                   if s in (SAMPLE_CHUNK, BLADE_PASSAGES) and t not in inputs)
     return ReplayPlan(
         recording=source.path, rig=rig, origin_ns=source.origin_ns, duration_s=source.duration_s,
         chains=tuple(planned for planned, _ in kept), inputs=inputs,
         checked=tuple(t for t in inputs if t in analog),
-        others=tuple(t for t, s in source.available.items()
-                     if s in (SAMPLE_CHUNK, BLADE_PASSAGES) and t not in inputs),
+        others=others[:MAX_OTHERS], others_left_out=max(0, len(others) - MAX_OTHERS),
         diagnostics=tuple(dropped), displays=displays(rig))
 
 
-def _mixed_rates(chain: list[Stage], rates: dict[str, float], produced: set[str]) -> dict | None:
-    """The recording channels, with their rates, of the first stage of ``chain`` that reads
-    several at different rates (None: every stage can be fed)."""
+def _mixed_rates(chain: list[Stage], rates: dict[str, float], producer: dict[str, Stage]) -> dict | None:
+    """The recording channels, with their rates, that feed one stage of ``chain`` aligning
+    several inputs, when they disagree in rate (None: every stage can be fed).
+
+    A stage's inputs are traced back through the stages that produce them (``producer``) to the
+    recording channels they come from: two tachometers at different rates make carriers at
+    different rates, which the phase stage cannot align.
+    """
+    def origins(signal: str, seen: frozenset = frozenset()) -> set[str]:
+        st = producer.get(signal)
+        if st is None:
+            return {signal}
+        if signal in seen:   # a cycle is the graph's error, reported when it is wired
+            return set()
+        return set().union(*(origins(n, seen | {signal}) for n in st.inputs))
+
     for st in chain:
-        r = {n: rates[n] for n in st.inputs if n not in produced and n in rates}
-        if len(r) > 1 and len(set(r.values())) > 1:
+        if len(st.inputs) < 2:
+            continue
+        channels = set().union(*(origins(n) for n in st.inputs))
+        r = {n: rates[n] for n in sorted(channels) if n in rates}
+        if len(set(r.values())) > 1:
             return r
     return None
 

@@ -7,17 +7,28 @@ import time
 
 
 class Progress:
-    """Call :meth:`update` often; it redraws at most every ``interval`` seconds."""
+    """Call :meth:`update` often; it redraws at most every ``interval`` seconds.
 
-    def __init__(self, label: str, total_s: float, *, quiet: bool = False, interval: float = 0.5,
-                 stream=None):
+    ``total_s`` is the recording time the work covers; ``None`` when it is not known in advance
+    (a recording still being written): the line then shows the time read so far.
+    """
+
+    def __init__(self, label: str, total_s: float | None, *, quiet: bool = False,
+                 interval: float = 0.5, stream=None):
         self.label, self.total_s, self.quiet, self.interval = label, total_s, quiet, interval
         self.stream = stream or sys.stderr
         self.t_start = time.perf_counter()
         self._last = 0.0
+        self._done_s = 0.0
         self._tty = getattr(self.stream, "isatty", lambda: False)()
 
-    def update(self, fraction: float, *, force: bool = False) -> None:
+    def update(self, fraction: float, *, done_s: float | None = None, force: bool = False) -> None:
+        """``fraction`` of ``total_s`` done (``done_s``: the recording time read, when there is
+        no total)."""
+        if self.total_s is not None:
+            self._done_s = fraction * self.total_s
+        elif done_s is not None:
+            self._done_s = max(self._done_s, done_s)
         if self.quiet:
             return
         now = time.perf_counter()
@@ -25,9 +36,12 @@ class Progress:
             return
         self._last = now
         wall = now - self.t_start
-        done = fraction * self.total_s
-        speed = done / wall if wall > 0 else 0.0
-        line = f"{self.label}: {100 * fraction:5.1f}%  {done:8.2f}/{self.total_s:.2f} s  {speed:6.1f}x real time"
+        speed = self._done_s / wall if wall > 0 else 0.0
+        if self.total_s is None:
+            where = f"{self._done_s:8.2f} s read"
+        else:
+            where = f"{100 * fraction:5.1f}%  {self._done_s:8.2f}/{self.total_s:.2f} s"
+        line = f"{self.label}: {where}  {speed:6.1f}x real time"
         self.stream.write(("\r" + line) if self._tty else (line + "\n"))
         self.stream.flush()
 

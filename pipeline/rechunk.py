@@ -27,9 +27,25 @@ from .quality import QualityCheck, QualityConfig
 
 #: a message whose t0_ns is further than this from its log time is damaged
 MAX_T0_SKEW_NS = NS_PER_S
+#: the plausible sampling rates: bench signals are sampled at a few Hz (set-points, truth) to a
+#: few MHz (eddy-current probes); a rate outside is a damaged field (1e-300 overflows the
+#: recording clock, 1e15 would make a chain loop for hours)
+MIN_RATE_HZ, MAX_RATE_HZ = 1.0, 100e6
 #: the tolerance of the time-to-index rounding at ``--start``/``--end`` (in samples): a bound
 #: that lies on a sample, up to float error, includes it
 BOUND_EPS = 1e-9
+
+
+def message_problem(t0_ns: int, rate_hz: float, log_time: int, origin_ns: int | None = None) -> str | None:
+    """Why a decoded SampleChunk message cannot be placed on a grid (None: it can)."""
+    if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:   # NaN fails too
+        return f"rate_hz {rate_hz:g} is outside {MIN_RATE_HZ:g} Hz .. {MAX_RATE_HZ:g} Hz"
+    if abs(t0_ns - log_time) > MAX_T0_SKEW_NS:
+        return f"t0_ns {t0_ns} is {(t0_ns - log_time) / NS_PER_S:g} s away from the message's log time"
+    if origin_ns is not None and t0_ns < origin_ns:
+        return (f"t0_ns {t0_ns} is {(origin_ns - t0_ns) / NS_PER_S:g} s before the recording's "
+                "origin (its earliest log time)")
+    return None
 
 
 @dataclass
@@ -50,6 +66,7 @@ class ChannelState:
     pending: list[np.ndarray] = field(default_factory=list)    # read, not yet released
     pending_start: int = 0
     max_span_ns: int = 0              # the longest message
+    first_ns: int | None = None       # events: the earliest passage time
     last_ns: int = 0                  # events: the latest passage time
 
 
@@ -97,12 +114,9 @@ class Rechunker:
         except CodecError as e:
             self.problems.note("bad_message", topic, log_time, f"not a valid SampleChunk ({e}): skipped")
             return
-        if not (rate > 0 and math.isfinite(rate)):
-            self.problems.note("bad_message", topic, log_time, f"rate_hz {rate}: skipped")
-            return
-        if abs(t0 - log_time) > MAX_T0_SKEW_NS:
-            self.problems.note("bad_message", topic, log_time, f"t0_ns {t0} is "
-                               f"{(t0 - log_time) / NS_PER_S:g} s away from the message's log time: skipped")
+        why = message_problem(t0, rate, log_time, self.origin_ns)
+        if why is not None:
+            self.problems.note("bad_message", topic, log_time, f"{why}: skipped")
             return
         st = self._state(topic, SAMPLE_CHUNK)
         if st.messages and rate != st.rate_hz:
@@ -114,22 +128,26 @@ class Rechunker:
         st.messages += 1
         st.max_span_ns = max(st.max_span_ns, round(len(x) * NS_PER_S / rate))
         start = ns_to_index(self.origin_ns, t0, rate)
+        lo = self._lo_index(rate)
         if st.next_index is not None and start != st.next_index:
+            st.next_index = max(st.next_index, lo)   # before --start nothing is missing
             if start > st.next_index:
                 yield from self._gap(st, start)
-            else:  # overlap: keep what was already read
-                st.overlaps += 1
+            elif start < st.next_index:  # overlap: keep what was already read
                 cut = min(len(x), st.next_index - start)
-                self.problems.note("overlap", topic, t0, f"{cut} samples repeat time already read: "
-                                   "dropped", round(cut * NS_PER_S / rate), cut)
+                if start + cut > lo:
+                    st.overlaps += 1
+                    self.problems.note("overlap", topic, t0, f"{cut} samples repeat time already "
+                                       "read: dropped", round(cut * NS_PER_S / rate), cut)
                 x, start = x[cut:], start + cut
+        end = start + len(x)
         start, x = self._in_range(start, x, rate)
         st.samples += len(x)
         if st.first_index is None and len(x):
             st.first_index = start
         if st.next_index is None:
             st.pending_start = start
-        st.next_index = max(start + len(x), st.next_index or 0)
+        st.next_index = max(end, st.next_index or 0)
         if len(x):
             qc = self._check(st, x.dtype)
             if qc is not None:
@@ -160,6 +178,8 @@ class Rechunker:
         st.samples += n
         if n:
             st.last_ns = max(st.last_ns, int(cols["t_ns"][-1]))
+            first = int(cols["t_ns"][0])
+            st.first_ns = first if st.first_ns is None else min(st.first_ns, first)
         # events carry ns times; index them on a 1 GHz grid so index == t_ns - origin
         cols["index"] = cols.get("t_ns", np.empty(0, np.int64)) - self.origin_ns
         stop = int(cols["index"][-1]) + 1 if n else 0
@@ -205,14 +225,19 @@ class Rechunker:
 
     def _in_range(self, start: int, x: np.ndarray, rate: float) -> tuple[int, np.ndarray]:
         """The samples of ``x`` (first at grid index ``start``) within ``lo_ns``..``hi_ns``."""
-        if self.lo_ns is not None:
-            lo = math.ceil((self.lo_ns - self.origin_ns) * rate / NS_PER_S - BOUND_EPS)
-            if start < lo:
-                x, start = x[max(0, min(len(x), lo - start)):], max(start, lo)
+        lo = self._lo_index(rate)
+        if start < lo:
+            x, start = x[max(0, min(len(x), lo - start)):], max(start, lo)
         if self.hi_ns is not None:
             hi = math.ceil((self.hi_ns - self.origin_ns) * rate / NS_PER_S - BOUND_EPS)
             x = x[:max(0, hi - start)]
         return start, x
+
+    def _lo_index(self, rate: float) -> int:
+        """The first grid index at or after ``lo_ns`` (0 without one)."""
+        if self.lo_ns is None:
+            return 0
+        return math.ceil((self.lo_ns - self.origin_ns) * rate / NS_PER_S - BOUND_EPS)
 
     def _chunk_len(self, rate: float) -> int:
         if self.chunk_ms is None:
@@ -265,4 +290,4 @@ def _take(parts: list[np.ndarray], edges: np.ndarray, lo: int, hi: int) -> np.nd
     return pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
 
 
-__all__ = ["ChannelState", "MAX_T0_SKEW_NS", "Rechunker"]
+__all__ = ["ChannelState", "MAX_RATE_HZ", "MAX_T0_SKEW_NS", "MIN_RATE_HZ", "Rechunker", "message_problem"]

@@ -10,17 +10,15 @@ plots them.
 
 from __future__ import annotations
 
-import multiprocessing
 import re
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Iterable
+from typing import Callable
 
 import numpy as np
 
 from .chunk import NS_PER_S, Chunk, EventChunk
-from .errors import UserError
+from .fanout import fan_out, find_recordings
 from .mcap_source import McapSource
 from .plan import plan_replay
 from .replay import replay
@@ -34,8 +32,6 @@ PERCENTILES = (1, 5, 25, 50, 75, 95, 99)
 #: value columns of event topics, the first present one is the main (traced, per blade)
 EVENT_COLUMNS = ("clearance_mm", "delta_code", "code_blade", "code_gap")
 TRACE_POINTS = 200
-#: how long to try reaching a Dask scheduler before giving up
-DASK_CONNECT_S = 30
 
 
 def is_contract_topic(topic: str) -> bool:
@@ -45,25 +41,6 @@ def is_contract_topic(topic: str) -> bool:
 def expected_path(recording: Path) -> Path:
     """``NAME.mcap`` -> ``NAME.expected.toml`` beside it."""
     return recording.with_name(recording.name[:-len(".mcap")] + ".expected.toml")
-
-
-def find_recordings(paths: Iterable[str | Path]) -> list[Path]:
-    """Recordings named by ``paths``: files, or folders searched recursively for ``*.mcap``
-    (``*.results.mcap`` are replay outputs, not recordings)."""
-    found: list[Path] = []
-    for p in map(Path, paths):
-        if p.is_dir():
-            recs = sorted(q for q in p.rglob("*.mcap") if not q.name.endswith(".results.mcap"))
-            if not recs:
-                raise UserError(f"{p}: no recordings (*.mcap) in this folder")
-            found += recs
-        elif p.is_file():
-            if not p.name.endswith(".mcap") or p.name.endswith(".results.mcap"):
-                raise UserError(f"{p}: not a recording (expected NAME.mcap, not *.results.mcap)")
-            found.append(p)
-        else:
-            raise UserError(f"{p}: no such file or folder")
-    return list(dict.fromkeys(found))
 
 
 def summarize(recording: str | Path, intermediates: bool = False,
@@ -160,30 +137,15 @@ def _per_blade(blade: np.ndarray, x: np.ndarray, column: str) -> dict:
 
 
 def summarize_all(recordings: list[Path], *, intermediates: bool = False,
-                  trace_points: list[int] | None = None, jobs: int = 1,
-                  dask: str | None = None) -> list[dict]:
+                  trace_points: list[int] | None = None, jobs: int = 1, dask: str | None = None,
+                  on_done: Callable[[int, dict], None] | None = None) -> list[dict]:
     """Summaries of ``recordings`` in order: serially, on ``jobs`` processes or on a Dask cluster
-    at address ``dask`` (one task per recording; the paths must be visible to its workers)."""
+    at address ``dask`` (one task per recording; the paths must be visible to its workers);
+    ``on_done(index, summary)`` as each is made (:func:`pipeline.fanout.fan_out`)."""
     paths = [str(Path(r).resolve()) for r in recordings]
     points = trace_points or [TRACE_POINTS] * len(paths)
-    flags = [intermediates] * len(paths)
-    if dask is not None:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise UserError("--dask needs Dask: pip install 'rotorscope[dask]'") from None
-        try:
-            client = Client(dask, timeout=DASK_CONNECT_S)
-        except OSError as e:
-            raise UserError(f"--dask {dask}: cannot reach the scheduler: {e}") from None
-        with client:
-            futures = client.map(summarize, paths, flags, points, pure=False)
-            return client.gather(futures)
-    if jobs > 1 and len(paths) > 1:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(jobs, len(paths)), mp_context=ctx) as pool:
-            return list(pool.map(summarize, paths, flags, points))
-    return [summarize(p, i, n) for p, i, n in zip(paths, flags, points)]
+    calls = [(p, intermediates, n) for p, n in zip(paths, points)]
+    return fan_out(summarize, calls, jobs=jobs, dask=dask, on_done=on_done)
 
 
 __all__ = ["CONTRACT_PATTERNS", "TORQUE_TOPICS", "expected_path", "find_recordings",

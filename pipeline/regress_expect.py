@@ -62,8 +62,11 @@ class Move:
         if isinstance(self.expected, (int, float)) and isinstance(self.actual, (int, float)) \
                 and not isinstance(self.expected, bool):
             d = float(self.actual) - float(self.expected)
-            tol = "exact" if not self.allowed else f"allowed {self.allowed:.3g}"
             arr = f" ({self.moved} of {self.total} moved, worst shown)" if self.total > 1 else ""
+            if math.isnan(d):   # one side is nan: there is no size of the move
+                return (f"{where} changed: {_fmt(self.expected)} -> {_fmt(self.actual)} "
+                        f"(nan: no finite value){arr}")
+            tol = "exact" if not self.allowed else f"allowed {self.allowed:.3g}"
             return (f"{where} moved by {d:+.4g}: {_fmt(self.expected)} -> {_fmt(self.actual)} "
                     f"({tol}){arr}")
         return f"{where}: expected {self.expected}, got {self.actual}"

@@ -11,16 +11,18 @@ from __future__ import annotations
 
 import fnmatch
 import time
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, TextIO
 
 from .chunk import NS_PER_S
+from .diagnostics import DIAGNOSTICS_TOPIC
 from .errors import UserError
 from .follow import FOLLOW_TIMEOUT_S, FollowSource, paced
 from .graph import Pipeline, Sink
 from .mcap_sink import McapSink
-from .mcap_source import McapSource
+from .mcap_source import McapSource, RecordingError
 from .plan import ReplayPlan, plan_replay
 from .progress import Progress
 from .reliability import Problems, ReplayInterrupted, StopOnInterrupt
@@ -36,6 +38,7 @@ class ReplayStats:
     recording_s: float
     wall_s: float
     samples_in: int
+    problems: Counter = field(default_factory=Counter)   # diagnostics by kind
 
     @property
     def realtime_factor(self) -> float:
@@ -60,12 +63,37 @@ class TopicFilter:
         self.sink.close()
 
 
+def written_topics(plan: ReplayPlan, stages: list, raw: bool) -> list[str]:
+    """The topics a replay of ``plan`` writes (its stages' outputs, the raw inputs with ``raw``,
+    and ``/diagnostics``)."""
+    out = [o for st in stages for o in st.outputs]
+    return out + (list(plan.inputs) if raw else []) + [DIAGNOSTICS_TOPIC]
+
+
+def check_request(plan: ReplayPlan, start_s: float | None, end_s: float | None,
+                  topics: Iterable[str] | None, written: list[str], *, each: bool = False) -> None:
+    """What cannot give any result, as a one-line error before anything is written: a
+    ``--start`` at or after the recording's end, ``--topics`` patterns that match nothing this
+    replay writes (``each``: any pattern that matches nothing, a typo)."""
+    if start_s is not None and start_s >= plan.duration_s:
+        raise UserError(f"--start {start_s:g} s is not before the end of {plan.recording.name} "
+                        f"({plan.duration_s:.3f} s)")
+    if start_s is not None and end_s is not None and end_s <= start_s:
+        raise UserError(f"--end {end_s:g} is not after --start {start_s:g}")
+    patterns = list(topics or ())
+    unmatched = [p for p in patterns if not any(fnmatch.fnmatchcase(t, p) for t in written)]
+    if unmatched and (each or len(unmatched) == len(patterns)):
+        raise UserError(f"--topics {' '.join(unmatched)}: matches no topic this replay writes "
+                        f"(it writes: {', '.join(written)})")
+
+
 def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None = None,
            out: str | Path | None = None, sinks: Iterable[Sink] = (), start_s: float | None = None,
            end_s: float | None = None, chunk_ms: float | None = DEFAULT_CHUNK_MS, raw: bool = False,
            topics: Iterable[str] | None = None, command: str | None = None, quiet: bool = True,
            compression: str = "lz4", raw_sinks: Iterable[Sink] = (), realtime: bool = False,
-           follow: bool = False, follow_timeout_s: float = FOLLOW_TIMEOUT_S) -> ReplayStats:
+           follow: bool = False, follow_timeout_s: float = FOLLOW_TIMEOUT_S,
+           stderr: TextIO | None = None) -> ReplayStats:
     """Replay a recording through its chains; write results to ``out`` and ``sinks``.
 
     ``recording`` is a :class:`~pipeline.plan.ReplayPlan`, or a recording's path, planned here
@@ -73,26 +101,18 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
     signals and the recording's other signals (the rerun sink); ``realtime`` paces the replay
     at recording speed; ``follow`` reads a recording that is still being written
     (:class:`pipeline.follow.FollowSource`, until its footer or ``follow_timeout_s`` idle).
+    Diagnostics go to ``stderr`` (default ``sys.stderr``) and to ``/diagnostics``. A signal
+    stops the replay between two chunks with the results finished
+    (:class:`~pipeline.reliability.ReplayInterrupted`); a recording of which no sample of the
+    chains' inputs could be read is a :class:`~pipeline.mcap_source.RecordingError`, after the
+    results (with their ``/diagnostics``) are finished.
     """
     if follow and (start_s is not None or end_s is not None):
         raise UserError("a followed recording is read whole: no --start/--end with --follow")
     plan = recording if isinstance(recording, ReplayPlan) else plan_replay(recording, rig)
-    problems = Problems(plan.origin_ns)
-    all_sinks: list[Sink] = []
-    mcap_sink = None
-    if out is not None:
-        mcap_sink = McapSink(out, rig_text=plan.rig.text, command=command, source=str(plan.recording),
-                             compression=compression)
-        all_sinks.append(mcap_sink)
-        problems.sinks.append(mcap_sink)
-    all_sinks += list(sinks)
-    raw_sinks = list(raw_sinks)
-    problems.sinks += [s for s in [*sinks, *raw_sinks] if hasattr(s, "write_diagnostic")]
-    if topics:
-        all_sinks = [TopicFilter(s, topics) for s in all_sinks]
-        raw_sinks = [TopicFilter(s, topics) for s in raw_sinks]
-    pipe = Pipeline(plan.stages(), all_sinks + raw_sinks, on_diagnostic=problems.report)
-    chain_inputs = set(plan.inputs)
+    stages = plan.stages()
+    check_request(plan, None if follow else start_s, end_s, topics, written_topics(plan, stages, raw))
+    problems = Problems(plan.origin_ns, stream=stderr)
     inputs = plan.inputs + plan.others if raw_sinks else plan.inputs  # a simulator's truth, too
     stop = StopOnInterrupt()
     if follow:
@@ -104,32 +124,59 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
                             chunk_ms=chunk_ms, on_problem=problems.report, quality=plan.checked)
     lo = start_s or 0.0
     hi = plan.duration_s if end_s is None else min(end_s, plan.duration_s)
-    progress = Progress(f"replay {plan.recording.name}", max(0.0, hi - lo), quiet=quiet)
+    progress = Progress(f"replay {plan.recording.name}", None if follow else max(0.0, hi - lo),
+                        quiet=quiet)
     t0 = time.perf_counter()
-    n_in = 0
-    for d in plan.diagnostics:
-        problems.report(d)
-    with stop:
+    with stop:   # from the results file's creation on, a signal only asks to stop
+        mcap_sink = None
+        if out is not None:
+            mcap_sink = McapSink(out, rig_text=plan.rig.text, command=command,
+                                 source=str(plan.recording), compression=compression)
+            problems.sinks.append(mcap_sink)
+        all_sinks = ([mcap_sink] if mcap_sink else []) + list(sinks)
+        raw_sinks = list(raw_sinks)
+        problems.sinks += [s for s in [*sinks, *raw_sinks] if hasattr(s, "write_diagnostic")]
+        if topics:
+            all_sinks = [TopicFilter(s, topics) for s in all_sinks]
+            raw_sinks = [TopicFilter(s, topics) for s in raw_sinks]
+        pipe = Pipeline(stages, all_sinks + raw_sinks, on_diagnostic=problems.report)
+        n_in = 0
         try:
-            for item in paced(source) if realtime else source:
-                if item.signal in chain_inputs:
-                    n_in += len(item)
-                    pipe.push(item, to_sinks=raw)
-                if not raw or item.signal not in chain_inputs:
-                    for s in raw_sinks:
-                        s.write(item)
-                progress.update(source.progress())
-                if stop.requested:
-                    break
-            else:
-                pipe.finish()
+            for d in plan.diagnostics:
+                problems.report(d)
+            if not stop.requested:
+                n_in = _feed(source, pipe, set(plan.inputs), raw, raw_sinks, realtime, progress, stop)
         finally:
             for s in pipe.sinks:
                 s.close()
+    problems.summary()
     if stop.requested:
         done = mcap_sink.complete_ns() if mcap_sink is not None else source.position_ns
-        raise ReplayInterrupted((done - plan.origin_ns) / NS_PER_S if done is not None else 0.0)
+        raise ReplayInterrupted((done - plan.origin_ns) / NS_PER_S if done is not None else 0.0,
+                                stop.signum)
+    if plan.inputs and n_in == 0:
+        raise RecordingError(f"{plan.recording}: no sample of {', '.join(plan.inputs)} could be "
+                             "read (see the problems above, also in the results' /diagnostics)")
     progress.done()
     if follow:
-        hi = source.duration_s
-    return ReplayStats(max(0.0, hi - lo), time.perf_counter() - t0, n_in)
+        lo, hi = 0.0, source.duration_s
+    return ReplayStats(max(0.0, hi - lo), time.perf_counter() - t0, n_in, problems.kinds)
+
+
+def _feed(source, pipe: Pipeline, chain_inputs: set[str], raw: bool, raw_sinks: list,
+          realtime: bool, progress: Progress, stop: StopOnInterrupt) -> int:
+    """Push the source through the pipeline (and the raw sinks) until its end or a signal;
+    the number of input samples pushed."""
+    n_in = 0
+    for item in paced(source) if realtime else source:
+        if item.signal in chain_inputs:
+            n_in += len(item)
+            pipe.push(item, to_sinks=raw)
+        if not raw or item.signal not in chain_inputs:
+            for s in raw_sinks:
+                s.write(item)
+        progress.update(source.progress(), done_s=source.seconds_read())
+        if stop.requested:
+            return n_in
+    pipe.finish()
+    return n_in

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .errors import UserError
+from .options import non_negative
 from .rerun_sink import DEFAULT_BUDGET, RerunSink
 from .rerun_viewer import DEFAULT_URL, GRPC_PORT, LOCALHOST, WEB_PORT, RerunTargets, open_recording
 
@@ -31,15 +32,13 @@ def add_arguments(p) -> None:
                    help=f"with --rerun-serve: web viewer port (default {WEB_PORT})")
     g.add_argument("--rerun-spawn", action="store_true",
                    help="start a native rerun viewer (needs a display)")
-    g.add_argument("--rerun-budget", type=float, default=DEFAULT_BUDGET, metavar="N",
+    g.add_argument("--rerun-budget", type=non_negative, default=DEFAULT_BUDGET, metavar="N",
                    help=f"display budget: samples per series per second of recording, min/max "
                         f"decimated beyond it (default {DEFAULT_BUDGET}; 0 = every sample)")
 
 
 def check_arguments(args) -> None:
     """The ``--rerun*`` values that cannot work, as one-line errors (before any work)."""
-    if args.rerun_budget < 0:
-        raise UserError(f"--rerun-budget must be >= 0, got {args.rerun_budget:g}")
     for name in ("rerun_port", "rerun_web_port"):
         if not 0 < getattr(args, name) < 65536:
             raise UserError(f"--{name.replace('_', '-')}: not a port number: {getattr(args, name)}")
@@ -57,17 +56,20 @@ class RerunOutput:
         self.sinks, self.server = [], None
         if not self.targets.any:
             return
+        if plan.others_left_out:
+            print(f"rerun: {plan.others_left_out} of the recording's other channels are not shown "
+                  f"(the first {len(plan.others)} are)", file=sys.stderr)
         rec, self.server = open_recording(self.targets)
         if self.server is not None:
             print(f"rerun web viewer: {self.server.web_url}", file=sys.stderr)
-        self.sinks.append(RerunSink(rec, plan=plan, source=str(args.recording), command=command,
+        self.sinks.append(RerunSink(rec, plan=plan, source=str(plan.recording), command=command,
                                     budget=args.rerun_budget, live=self.targets.live))
 
     def finish(self) -> None:
-        """With ``--rerun-serve``, keep serving until Ctrl-C."""
+        """With ``--rerun-serve``, keep serving until Ctrl-C or SIGTERM."""
         if self.server is not None:
             print(f"rerun: serving at {self.server.web_url} (gRPC {self.server.grpc_url}); "
-                  "Ctrl-C to stop", file=sys.stderr)
+                  "Ctrl-C to stop", file=sys.stderr, flush=True)
             self.server.wait()
 
     def stop(self) -> None:

@@ -32,6 +32,8 @@ SERVER_MEMORY = "2GiB"
 CONNECT_TIMEOUT_S = 2.0
 #: ... when checking that a port is free (nothing should answer at all), and while the server starts
 PORT_PROBE_S, START_PROBE_S = 0.5, 0.2
+#: Linux's prctl option that sends a signal to a child when its parent dies
+PR_SET_PDEATHSIG = 1
 #: how long the server may take to start, how often it is polled, how long it may take to stop
 SERVER_START_S, POLL_S, SERVER_STOP_S = 20.0, 0.1, 10.0
 
@@ -86,15 +88,26 @@ def rerun_cli() -> list[str]:
     return [found] if found else [sys.executable, "-m", "rerun_cli"]
 
 
+def _die_with_parent() -> None:
+    """In the server's process (Linux): end when rotorscope ends, even by SIGKILL."""
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
 class ViewerServer:
     """``rerun --serve-web``: a gRPC server and a web viewer bound to ``bind``, as a child process.
 
     It outlives the replay, so a browser opened later still gets the whole recording; stop it
-    with :meth:`stop` (the command waits for Ctrl-C).
+    with :meth:`stop` (the command waits for Ctrl-C or SIGTERM); it ends with the process that
+    started it in any case. ``files``: ``.rrd`` recordings it serves from the start.
     """
 
     def __init__(self, bind: str = LOCALHOST, grpc_port: int = GRPC_PORT, web_port: int = WEB_PORT,
-                 memory_limit: str = SERVER_MEMORY, timeout_s: float = SERVER_START_S):
+                 memory_limit: str = SERVER_MEMORY, timeout_s: float = SERVER_START_S,
+                 files: tuple[Path, ...] = ()):
         self.host = LOCALHOST if bind in ("0.0.0.0", "::") else bind
         for port in (grpc_port, web_port):
             if _reachable(self.host, port, PORT_PROBE_S):
@@ -104,9 +117,11 @@ class ViewerServer:
         self.log = tempfile.TemporaryFile(mode="w+")    # the server's log (a pipe would fill up)
         self.proc = subprocess.Popen(
             [*rerun_cli(), "--serve-web", "--bind", bind, "--port", str(grpc_port),
-             "--web-viewer-port", str(web_port), "--server-memory-limit", memory_limit],
+             "--web-viewer-port", str(web_port), "--server-memory-limit", memory_limit,
+             *map(str, files)],
             stdout=subprocess.DEVNULL, stderr=self.log,
-            start_new_session=True)   # a Ctrl-C at the terminal stops the replay, not the server
+            start_new_session=True,   # a Ctrl-C at the terminal stops the replay, not the server
+            preexec_fn=_die_with_parent)
         deadline = time.monotonic() + timeout_s
         while not (_reachable(self.host, grpc_port, START_PROBE_S)
                    and _reachable(self.host, web_port, START_PROBE_S)):

@@ -10,7 +10,8 @@ from mcap.reader import make_reader
 from pipeline import Chunk, EventChunk
 from pipeline.codec import decode_samples
 from pipeline.mcap_sink import McapSink
-from pipeline.mcap_source import McapSource, RecordingError, describe
+from pipeline.describe import describe
+from pipeline.mcap_source import McapSource, RecordingError
 from pipeline.testing import TORQUE_RIG, write_recording
 
 RIG = TORQUE_RIG

@@ -264,3 +264,23 @@ def test_in_process_dask_cluster_gives_identical_summaries(archive):
     for rec, s in zip(recs, serial):
         assert compare(load_expectation(rec), s) == []
         assert to_expectation(s) == to_expectation(on_dask[recs.index(rec)])
+
+
+def test_a_probe_name_with_a_slash_is_refused_not_passed_falsely(tmp_path, chain, capsys):
+    """Issue 19, item 6: the name made /clearance/a/b/passages, which regress did not count as a
+    result topic, so an expectation of 5 passages passed against thousands."""
+    rec = tmp_path / "slash.mcap"
+    make_recording(rec)
+    rig = RIG.replace('name = "ecs1"', 'name = "a/b"')
+    code = (np.arange(int(CODE_RATE * SECONDS)) % 100).astype(np.int32)
+    write_recording(rec, {"/tach1/raw": (TACH_RATE, np.zeros(int(TACH_RATE * SECONDS)), "V"),
+                          "/tach2/raw": (TACH_RATE, np.zeros(int(TACH_RATE * SECONDS)), "V"),
+                          "/ecs1/code": (CODE_RATE, code, "code")}, rig_text=rig, message_len=2000)
+    expected_path(rec).write_text(
+        'format = 1\nrecording = "slash.mcap"\nintermediates = false\ntrace_points = 200\n'
+        '[tolerance.count]\nabs = 0\nrel = 0.0\n[tolerance.time_s]\nabs = 1e-06\nrel = 0.0\n'
+        '[topics."/clearance/a/b/passages"]\nkind = "events"\ncount = 5\n')
+    capsys.readouterr()
+    assert main(["regress", str(rec)]) == 2
+    err = capsys.readouterr().err
+    assert "clearance.probe[0].name: 'a/b' is not a plain name" in err

@@ -66,6 +66,7 @@ def test_parses_the_contract_example():
     ("teeth = 40", "teeth = 40\nvibration_rate_hz = [1, 2]", "torque.vibration_rate_hz: expected a finite number"),
     ("teeth = 40", "teeth = 40\nteeht = 40", "torque.teeht: unknown key (did you mean teeth?)"),
     ("code_gap = [900.0, 905.0, 908.0]", "code_gap = [900.0, 905.0, inf]", "calibration.code_gap[2]"),
+    ("clearance_mm = [0.3, 0.4, 0.5]", "clearance_mm = [0.3, 0.4, inf]", "calibration.clearance_mm[2]"),
     ('opr_topic = "/opr/raw"', 'opr_topic = "/ecs1/code"', "clearance.probe[0].opr_topic: is the same channel"),
     ('name = "ecs1"', 'name = "a/b"', "clearance.probe[0].name: 'a/b' is not a plain name"),
     ("blades = 60", "blades = 60\ndetect_enter = nan", "clearance.probe[0].detect_enter: expected a finite number"),

@@ -8,41 +8,32 @@ calibrate.py``) measures ``[torque] phase_offset_rad`` (ψ0) and the wheels' too
 
 from __future__ import annotations
 
-from pathlib import Path
+from . import _calibrate
 
 NAME = "torque"
 GROUP = "calibrate"
 HELP = "measure psi0 (phase at zero torque) and the wheels' tooth errors into a rig file"
+paths = _calibrate.paths
 
 
 def add_arguments(p) -> None:
-    p.add_argument("recording", type=Path, help="bench recording (MCAP) with a zero-torque segment")
-    p.add_argument("--rig", type=Path, help="rig file to start from (default: the recording's rig.toml)")
-    p.add_argument("--start", type=float, required=True, metavar="S", help="segment start, s")
-    p.add_argument("--end", type=float, required=True, metavar="S", help="segment end, s")
-    p.add_argument("--out", type=Path, required=True, metavar="RIG_OUT", help="rig file to write")
+    from ..options import duration, seconds
+
+    _calibrate.add_arguments(p, "bench recording (MCAP) with a zero-torque segment", "rig file to write")
+    p.add_argument("--start", type=seconds, required=True, metavar="S", help="segment start, s")
+    p.add_argument("--end", type=duration, required=True, metavar="S", help="segment end, s")
 
 
 def run(args) -> int:
-    import sys
-
-    from ..chains import spec
     from ..errors import UserError
-    from ..mcap_source import McapSource
-    from ..plan import recording_rig
-    from ..rig import dump_rig
 
-    if not args.recording.exists():
-        raise UserError(f"{args.recording}: no such file")
     if args.end <= args.start:
-        raise UserError(f"--end {args.end} is not after --start {args.start}")
-    rig = recording_rig(McapSource(args.recording), args.rig)
-    if rig.torque is None:
-        raise UserError("the rig has no [torque] table")
-    updates, line = spec("torque").calibrate(rig.torque, args.recording,
-                                             {"start_s": args.start, "end_s": args.end})
-    raw = dict(rig.raw)
-    raw["torque"] = dict(raw["torque"], **updates)
-    args.out.write_text(dump_rig(raw), encoding="utf-8")
-    print(f"{args.out}: {line}", file=sys.stderr)
-    return 0
+        raise UserError(f"--end {args.end:g} is not after --start {args.start:g}")
+
+    def sections(rig):
+        if rig.torque is None:
+            raise UserError("the rig has no [torque] table")
+        return [rig.torque]
+
+    return _calibrate.calibrate(args, "torque", sections, lambda raw, _: raw["torque"],
+                                {"start_s": args.start, "end_s": args.end})

@@ -21,13 +21,23 @@ def add_arguments(p) -> None:
     p.add_argument("--all", action="store_true", help="export every topic (intermediates too)")
 
 
+def _out_dir(args) -> Path:
+    return args.out_dir or Path(args.results.name.removesuffix(".mcap") + "_export")
+
+
+def paths(args):
+    """Reads the results; writes the tables into a folder (each file checked as it is written)."""
+    from ..paths import Output
+    return [args.results], [Output(_out_dir(args), "--out-dir", folder=True)]
+
+
 def run(args) -> int:
     from ..errors import UserError
     from ..export import write
 
     if not args.results.exists():
         raise UserError(f"{args.results}: no such file")
-    out = args.out_dir or Path(args.results.name.removesuffix(".mcap") + "_export")
+    out = _out_dir(args)
     topics = ["*"] if args.all else args.topics
     for f, rows in write(args.results, out, args.format, topics):
         print(f"{f}: {rows} rows", file=sys.stderr)

@@ -14,6 +14,13 @@ def add_arguments(p) -> None:
     p.add_argument("--out-dir", type=Path, default=Path("."), help="folder for influence.csv and influence.png")
 
 
+def paths(args):
+    """Writes influence.csv and influence.png into the folder."""
+    from ..paths import Output
+    files = [Output(args.out_dir / f"influence.{ext}", "--out-dir") for ext in ("csv", "png")]
+    return [], [Output(args.out_dir, "--out-dir", folder=True), *(files if args.out_dir.is_dir() else [])]
+
+
 def run(args) -> int:
     from ..errors import UserError
     from ..sim.eddy_sensor import EddySensor

@@ -1,4 +1,10 @@
-"""Run every chain the rig describes over a recording; write results and intermediates."""
+"""Run every chain the rig describes over a recording; write results and intermediates.
+
+With several recordings, a folder or a glob pattern (or ``--out-dir``) it is a batch replay of a
+campaign: each recording into ``DIR/NAME.results.mcap``, ``--jobs N`` at once or on a Dask
+cluster (``--dask``), one summary table at the end, exit status 1 naming the recordings that
+failed or were damaged (one bad file never stops the others).
+"""
 
 from __future__ import annotations
 
@@ -10,47 +16,124 @@ from ..replay import DEFAULT_CHUNK_MS
 
 NAME = "replay"
 GROUP = None
-HELP = "run every chain the rig describes over a recording"
+HELP = "run every chain the rig describes over a recording (or a campaign of them)"
+#: the largest processing chunk (ms of recording): a chunk is held in memory whole
+MAX_CHUNK_MS = 10_000.0
 
 
 def add_arguments(p) -> None:
-    p.add_argument("recording", type=Path, help="bench recording (MCAP)")
+    from .. import follow, options, rerun_options
+
+    p.add_argument("recordings", nargs="+", type=Path, metavar="RECORDING",
+                   help="bench recording (MCAP); several, folders or glob patterns: a batch replay")
     p.add_argument("--rig", type=Path, help="rig file (TOML); default: the recording's rig.toml attachment")
     p.add_argument("--out", type=Path, help="results MCAP (default: RECORDING.results.mcap in the current folder)")
-    p.add_argument("--start", type=float, metavar="S", help="start, seconds from the recording's start")
-    p.add_argument("--end", type=float, metavar="S", help="end, seconds from the recording's start")
-    p.add_argument("--chunk-ms", type=float, default=DEFAULT_CHUNK_MS, metavar="MS",
-                   help=f"processing chunk in milliseconds of recording (default {DEFAULT_CHUNK_MS:g}); results do not depend on it")
+    p.add_argument("--out-dir", type=Path, metavar="DIR",
+                   help="batch: write DIR/NAME.results.mcap for each recording (default: the current folder)")
+    p.add_argument("--jobs", type=options.count, default=1, metavar="N",
+                   help="batch: replay N recordings at once in local processes (default 1)")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="batch: replay on the Dask cluster at ADDRESS, one task per recording")
+    p.add_argument("--start", type=options.seconds, metavar="S", help="start, seconds from the recording's start")
+    p.add_argument("--end", type=options.duration, metavar="S", help="end, seconds from the recording's start")
+    p.add_argument("--chunk-ms", type=options.positive, default=DEFAULT_CHUNK_MS, metavar="MS",
+                   help=f"processing chunk in milliseconds of recording (default {DEFAULT_CHUNK_MS:g}, "
+                        f"at most {MAX_CHUNK_MS:g}); results do not depend on it")
     p.add_argument("--topics", nargs="+", metavar="GLOB", help="write only the result topics that match")
     p.add_argument("--raw", action="store_true", help="also write the raw input signals")
-    p.add_argument("--compression", choices=["none", "lz4", "zstd"], default="lz4")
+    p.add_argument("--compression", choices=["none", "lz4", "zstd"], default="lz4",
+                   help="compression of the results file's chunks (default lz4: fast; zstd: "
+                        "smaller, slower to write)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    from .. import follow, rerun_options
     rerun_options.add_arguments(p)
     follow.add_arguments(p)
 
 
-def run(args) -> int:
-    from ..errors import UserError
-    from ..replay import replay
+def _batch(args) -> bool:
+    from ..fanout import GLOB_CHARS
+    return (len(args.recordings) > 1 or args.out_dir is not None or args.dask is not None
+            or any(r.is_dir() or (not r.exists() and any(c in str(r) for c in GLOB_CHARS))
+                   for r in args.recordings))
 
-    if args.chunk_ms <= 0:
-        raise UserError("--chunk-ms must be positive")
+
+def _campaign(args) -> tuple[list[Path], list[Path]]:
+    """The recordings of a batch and their results files (names must not collide)."""
+    from ..batch import output_for
+    from ..errors import UserError
+    from ..fanout import find_recordings
+
+    recordings = find_recordings(args.recordings, named=False)
+    outputs = [output_for(r, args.out_dir) for r in recordings]
+    seen: dict[Path, Path] = {}
+    for r, o in zip(recordings, outputs):
+        if o in seen:
+            raise UserError(f"{r} and {seen[o]} would both write {o}: rename one")
+        seen[o] = r
+    return recordings, outputs
+
+
+def paths(args):
+    """Reads the recordings and the rig; writes the results (and the .rrd)."""
+    from ..paths import Output
+
+    if _batch(args):
+        recordings, outputs = _campaign(args)
+        outs = [Output(o, "--out-dir") for o in outputs]
+        if args.out_dir is not None:
+            outs.insert(0, Output(args.out_dir, "--out-dir", folder=True))
+        return [*recordings, args.rig], outs
+    rec = args.recordings[0]
+    out = args.out or Path(rec.stem + ".results.mcap")
+    return [rec, args.rig], [Output(out, "--out" if args.out else "the default --out"),
+                             Output(args.rerun, "--rerun") if args.rerun else None]
+
+
+def _check(args) -> None:
+    from ..errors import UserError
+    from ..fanout import check_workers
+    from ..rerun_options import check_arguments
+
+    if args.chunk_ms > MAX_CHUNK_MS:
+        raise UserError(f"--chunk-ms must be at most {MAX_CHUNK_MS:g}, got {args.chunk_ms:g}")
     if args.start is not None and args.end is not None and args.end <= args.start:
-        raise UserError(f"--end {args.end} is not after --start {args.start}")
-    if not args.recording.exists() and not args.follow:
-        raise UserError(f"{args.recording}: no such file")
-    out = args.out or Path(args.recording.stem + ".results.mcap")
+        raise UserError(f"--end {args.end:g} is not after --start {args.start:g}")
+    check_arguments(args)
+    check_workers(args.jobs, args.dask)
+    if _batch(args):
+        live = [o for o in ("out", "rerun", "rerun_connect", "rerun_serve", "rerun_spawn",
+                            "follow", "realtime") if getattr(args, o)]
+        if live:
+            raise UserError(f"--{live[0].replace('_', '-')} replays one recording; a batch "
+                            "writes DIR/NAME.results.mcap (--out-dir)")
+    elif args.jobs != 1 or args.dask:
+        raise UserError("--jobs and --dask are for a batch of recordings")
+
+
+def run(args) -> int:
+    _check(args)
+    if _batch(args):
+        return _run_batch(args)
+    return _run_one(args)
+
+
+def _run_one(args) -> int:
+    from ..errors import UserError
     from ..plan import plan_replay
     from ..reliability import ReplayInterrupted
-    from ..rerun_options import RerunOutput, check_arguments
+    from ..replay import check_request, replay, written_topics
+    from ..rerun_options import RerunOutput
 
-    check_arguments(args)
+    rec = args.recordings[0]
+    if not rec.exists() and not args.follow:
+        raise UserError(f"{rec}: no such file")
+    out = args.out or Path(rec.stem + ".results.mcap")
     command = shlex.join(["rotorscope", *sys.argv[1:]])
     if args.follow:
         from ..follow import wait_for_data
-        wait_for_data(args.recording, args.follow_timeout)
-    plan = plan_replay(args.recording, args.rig)
+        wait_for_data(rec, args.follow_timeout)
+    plan = plan_replay(rec, args.rig)
+    check_request(plan, None if args.follow else args.start, args.end, args.topics,
+                  written_topics(plan, plan.stages(), args.raw), each=True)
     live = RerunOutput(args, plan, command=command)
     try:
         try:
@@ -60,13 +143,43 @@ def run(args) -> int:
                            raw_sinks=live.sinks, realtime=args.realtime, follow=args.follow,
                            follow_timeout_s=args.follow_timeout)
         except ReplayInterrupted as e:
-            print(f"rotorscope: interrupted: {out} is finished and complete up to {e.complete_s:.3f} s "
+            print(f"rotorscope: {e.word}: {out} is finished and complete up to {e.complete_s:.3f} s "
                   "of recording", file=sys.stderr)
-            return 130
+            return e.exit_status
         if not args.quiet:
             print(f"{out}: {stats.recording_s:.2f} s of recording in {stats.wall_s:.2f} s "
                   f"({stats.realtime_factor:.1f}x real time)", file=sys.stderr)
         live.finish()
     finally:
         live.stop()
+    return 0
+
+
+def _run_batch(args) -> int:
+    from ..batch import replay_all, table
+
+    recordings, outputs = _campaign(args)
+    if args.out_dir is not None:
+        args.out_dir.mkdir(parents=True, exist_ok=True)
+    options = {"rig": None if args.rig is None else str(args.rig.resolve()), "start_s": args.start,
+               "end_s": args.end, "chunk_ms": args.chunk_ms, "topics": args.topics,
+               "raw": args.raw, "compression": args.compression,
+               "command": shlex.join(["rotorscope", *sys.argv[1:]])}
+    where = f" on Dask at {args.dask}" if args.dask else f" with {args.jobs} jobs" if args.jobs > 1 else ""
+    print(f"replay: {len(recordings)} recordings{where}", file=sys.stderr)
+    finished = []
+
+    def on_done(k: int, row: dict) -> None:
+        finished.append(k)
+        if not args.quiet:
+            print(f"replay: [{len(finished)}/{len(recordings)}] {recordings[k].name}: {row['status']}",
+                  file=sys.stderr, flush=True)
+
+    rows = replay_all(recordings, outputs, options, jobs=args.jobs, dask=args.dask, on_done=on_done)
+    print(table(rows))
+    bad = [Path(r["recording"]).name for r in rows if r["status"] != "ok"]
+    if bad:
+        print(f"replay: {len(bad)} of {len(rows)} recordings failed or were damaged: {', '.join(bad)}")
+        return 1
+    print(f"replay: {len(rows)} recordings replayed")
     return 0

@@ -10,25 +10,27 @@ import shlex
 import sys
 from pathlib import Path
 
+from .. import options
+
 NAME = "clearance"
 GROUP = "simulate"
 HELP = "simulate the eddy-current clearance bench, truth included"
 
 OVERRIDES = {  # option -> (scenario key, type, help)
-    "seed": ("seed", int, "random seed"),
-    "duration": ("duration_s", float, "seconds of recording"),
-    "rate": ("rate_hz", float, "code sampling rate, Hz"),
-    "blades": ("blades", int, "number of blades"),
-    "pitch": ("pitch_mm", float, "blade pitch at the tip, mm"),
-    "rpm": ("rpm_start", float, "rotor speed, rpm (start of the ramp; --rpm-end for its end)"),
-    "rpm-end": ("rpm_end", float, "rotor speed at the end, rpm (default: --rpm)"),
-    "clearance": ("clearance_start_mm", float, "nominal clearance at the start, mm"),
-    "clearance-end": ("clearance_end_mm", float, "nominal clearance the transient closes to, mm"),
-    "a-start": ("a_start", float, "sensor temperature term a = dL_theta/L0 at the start"),
-    "a-end": ("a_end", float, "sensor temperature term a at the end"),
-    "noise": ("noise_codes", float, "code noise, codes RMS"),
-    "axial-shift": ("axial_shift_mm", float, "axial shift of the rotor, mm"),
-    "blade-temp": ("blade_temp_rise_k", float, "blade temperature rise over nominal, K"),
+    "seed": ("seed", options.seed, "random seed"),
+    "duration": ("duration_s", options.duration, "seconds of recording"),
+    "rate": ("rate_hz", options.positive, "code sampling rate, Hz"),
+    "blades": ("blades", options.count, "number of blades"),
+    "pitch": ("pitch_mm", options.positive, "blade pitch at the tip, mm"),
+    "rpm": ("rpm_start", options.positive, "rotor speed, rpm (start of the ramp; --rpm-end for its end)"),
+    "rpm-end": ("rpm_end", options.positive, "rotor speed at the end, rpm (default: --rpm)"),
+    "clearance": ("clearance_start_mm", options.positive, "nominal clearance at the start, mm"),
+    "clearance-end": ("clearance_end_mm", options.positive, "nominal clearance the transient closes to, mm"),
+    "a-start": ("a_start", options.finite, "sensor temperature term a = dL_theta/L0 at the start"),
+    "a-end": ("a_end", options.finite, "sensor temperature term a at the end"),
+    "noise": ("noise_codes", options.non_negative, "code noise, codes RMS"),
+    "axial-shift": ("axial_shift_mm", options.finite, "axial shift of the rotor, mm"),
+    "blade-temp": ("blade_temp_rise_k", options.finite, "blade temperature rise over nominal, K"),
 }
 
 
@@ -43,7 +45,15 @@ def add_arguments(p) -> None:
     p.add_argument("--save-scenario", type=Path, metavar="FILE", help="write the scenario used (TOML)")
 
 
+def paths(args):
+    """Reads the scenario; writes the recording (and the scenario used)."""
+    from ..paths import Output
+    return [args.scenario], [Output(args.out, "--out"),
+                             Output(args.save_scenario, "--save-scenario") if args.save_scenario else None]
+
+
 def run(args) -> int:
+    from ._simulate import announce, written
     from ..sim.clearance import ClearanceScenario, simulate, write
 
     raw = {}
@@ -62,7 +72,9 @@ def run(args) -> int:
     s = ClearanceScenario.from_dict(raw, str(args.scenario or "options"))
     if s.kind == "calibration" and args.duration is None and not args.scenario:
         s.duration_s = len(s.setpoints_mm) * s.dwell_s
+    t0 = announce("clearance", s.duration_s, s.rate_hz, args.out)
     write(simulate(s), args.out, command=shlex.join(["rotorscope", *sys.argv[1:]]))
     if args.save_scenario:
         args.save_scenario.write_text(s.to_toml())
+    written(args.out, t0)
     return 0

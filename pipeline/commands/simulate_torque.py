@@ -10,19 +10,27 @@ HELP = "simulate the two-sensor torque bench, truth included"
 
 
 def add_arguments(p) -> None:
+    from ..options import duration, seed
+
     p.add_argument("--out", type=Path, required=True, help="recording to write (MCAP)")
     p.add_argument("--scenario", type=Path, help="scenario TOML (default: built-in defaults)")
-    p.add_argument("--seed", type=int, help="random seed (overrides the scenario's)")
-    p.add_argument("--duration", type=float, metavar="S", help="seconds (overrides the scenario's)")
+    p.add_argument("--seed", type=seed, help="random seed (overrides the scenario's)")
+    p.add_argument("--duration", type=duration, metavar="S", help="seconds (overrides the scenario's)")
+
+
+def paths(args):
+    """Reads the scenario; writes the recording."""
+    from ..paths import Output
+    return [args.scenario], [Output(args.out, "--out")]
 
 
 def run(args) -> int:
-    from ..errors import UserError
+    from ._simulate import announce, written
     from ..sim.torque import load_scenario, scenario_from_dict, simulate
 
-    if args.duration is not None and args.duration <= 0:
-        raise UserError("--duration must be positive")
     over = {k: v for k, v in {"seed": args.seed, "duration_s": args.duration}.items() if v is not None}
     s = load_scenario(args.scenario, **over) if args.scenario else scenario_from_dict(over)
+    t0 = announce("torque", s.duration_s, s.sample_rate_hz, args.out)
     simulate(s, args.out)
+    written(args.out, t0)
     return 0
