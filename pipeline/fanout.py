@@ -57,14 +57,16 @@ def find_recordings(paths: Iterable[str | Path], *, named: bool = True) -> list[
 
 
 def check_workers(jobs: int, dask: str | None) -> None:
-    """``--jobs`` and ``--dask`` as one-line errors."""
+    """``--jobs`` and ``--dask`` as one-line errors (a scheduler that does not answer, too)."""
     if jobs < 1:
         raise UserError(f"--jobs must be at least 1, got {jobs}")
     if dask and jobs != 1:
         raise UserError("--jobs and --dask exclude each other (Dask sizes its own workers)")
+    if dask:
+        probe(dask)
 
 
-def _probe(address: str) -> None:
+def probe(address: str) -> None:
     """Fail at once, with one line, when nothing listens at a TCP scheduler address."""
     u = urlparse(address if "://" in address else f"tcp://{address}")
     if u.scheme not in ("tcp", "tls"):
@@ -98,7 +100,7 @@ def fan_out(task: Callable[..., Any], calls: Sequence[tuple], *, jobs: int = 1,
             from distributed import Client, as_completed as dask_completed
         except ImportError:
             raise UserError("--dask needs Dask: pip install 'rotorscope[dask]'") from None
-        _probe(dask)
+        probe(dask)
         try:
             client = Client(dask, timeout=DASK_CONNECT_S)
         except OSError as e:
@@ -121,4 +123,4 @@ def fan_out(task: Callable[..., Any], calls: Sequence[tuple], *, jobs: int = 1,
     return out
 
 
-__all__ = ["DASK_CONNECT_S", "DASK_PROBE_S", "check_workers", "fan_out", "find_recordings"]
+__all__ = ["DASK_CONNECT_S", "DASK_PROBE_S", "check_workers", "fan_out", "find_recordings", "probe"]

@@ -1,7 +1,11 @@
-"""The served web viewer renders the torque dashboard in headless Chromium (software WebGL).
+"""A replay's ``.rrd``, served with the web viewer on 127.0.0.1 (``rotorscope view`` does the
+same), renders the torque dashboard in headless Chromium (software WebGL): the speed and torque
+plots are drawn in their colours, not a blank or an error page.
 
-Skipped without ``/usr/bin/chromium``. ``ROTORSCOPE_SCREENSHOT=docs/img/rerun_torque.png`` also
-keeps the screenshot (that is how the README's image is made).
+Without ``/usr/bin/chromium`` it is skipped, except where ``ROTORSCOPE_REQUIRE_BROWSER=1`` says the
+browser must be there (``.ci/run`` installs it and sets that). ``ROTORSCOPE_SCREENSHOT=FILE`` also
+keeps the screenshot: ``ROTORSCOPE_SCREENSHOT=docs/img/rerun_torque.png .venv/bin/python -m pytest
+tests/test_rerun_screenshot.py`` makes the README's image.
 """
 
 import importlib.util
@@ -23,6 +27,13 @@ from rerun_helpers import TORQUE_ONLY_RIG, HeadlessChromium, bench_channels, fak
 CHROMIUM = "/usr/bin/chromium"
 DEMO = Path(__file__).parent.parent / "recordings" / "torque_demo.mcap"
 SPEED_BLUE, TORQUE_RED = (31, 119, 180), (214, 39, 40)
+#: a drawn dashboard has many colours (plots, labels, anti-aliasing); a blank or error page few
+MIN_COLOURS = 200
+#: how long the viewer may take to load and draw (software WebGL: 15-25 s here)
+DRAW_TIMEOUT_S = 120
+
+needs_browser = pytest.mark.skipif(not os.path.exists(CHROMIUM) and os.environ.get("ROTORSCOPE_REQUIRE_BROWSER") != "1",
+                                   reason="no /usr/bin/chromium")
 
 
 def pixels_near(png: bytes, rgb, tol: int = 14) -> int:
@@ -31,8 +42,15 @@ def pixels_near(png: bytes, rgb, tol: int = 14) -> int:
     return int((np.abs(a - np.array(rgb)).max(axis=2) <= tol).sum())
 
 
-@pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="no /usr/bin/chromium")
-def test_web_viewer_renders_the_torque_dashboard(tmp_path, monkeypatch):
+def colours(png: bytes) -> int:
+    from PIL import Image
+    a = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+    return len(np.unique(a.reshape(-1, 3), axis=0))
+
+
+@needs_browser
+def test_web_viewer_renders_the_torque_dashboard_of_a_replays_rrd(tmp_path, monkeypatch):
+    assert os.path.exists(CHROMIUM), "ROTORSCOPE_REQUIRE_BROWSER=1 but no /usr/bin/chromium"
     real_chain = DEMO.exists() and importlib.util.find_spec("stages.torque.chain") is not None
     if real_chain:
         recording = DEMO
@@ -42,14 +60,16 @@ def test_web_viewer_renders_the_torque_dashboard(tmp_path, monkeypatch):
         ch = bench_channels(0.5)
         del ch["/ecs1/code"]
         write_recording(recording, ch, rig_text=TORQUE_ONLY_RIG)
-    server = ViewerServer("127.0.0.1", free_port(), free_port())
+    rrd = tmp_path / "torque.rrd"
+    assert main(["replay", str(recording), "--out", str(tmp_path / "r.mcap"), "--rerun", str(rrd),
+                 "--quiet"]) == 0
+    server = ViewerServer("127.0.0.1", free_port(), free_port(), files=(rrd,))
     browser = None
     try:
-        assert main(["replay", str(recording), "--out", str(tmp_path / "r.mcap"), "--quiet",
-                     "--rerun-connect", server.grpc_url]) == 0
+        assert server.web_url.startswith("http://127.0.0.1:")
         browser = HeadlessChromium(CHROMIUM)
         browser.open(server.web_url)
-        deadline, png, last = time.monotonic() + 120, b"", None
+        deadline, png, last = time.monotonic() + DRAW_TIMEOUT_S, b"", None
         while time.monotonic() < deadline:      # until drawn and still (the viewer ingests slowly)
             time.sleep(4)
             png = browser.screenshot()
@@ -58,6 +78,7 @@ def test_web_viewer_renders_the_torque_dashboard(tmp_path, monkeypatch):
             last = png
         (tmp_path / "shot.png").write_bytes(png)
         assert pixels_near(png, SPEED_BLUE) > 200, f"no speed plot drawn; see {tmp_path / 'shot.png'}"
+        assert colours(png) > MIN_COLOURS, f"a blank or error page; see {tmp_path / 'shot.png'}"
         if real_chain:
             assert pixels_near(png, TORQUE_RED) > 200, f"no torque plot drawn; see {tmp_path / 'shot.png'}"
         keep = os.environ.get("ROTORSCOPE_SCREENSHOT")

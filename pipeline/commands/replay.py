@@ -79,8 +79,8 @@ def paths(args):
     if _batch(args):
         recordings, outputs = _campaign(args)
         outs = [Output(o, "--out-dir") for o in outputs]
-        if args.out_dir is not None:
-            outs.insert(0, Output(args.out_dir, "--out-dir", folder=True))
+        if args.out_dir is not None:   # a folder to be made holds no input
+            outs = [Output(args.out_dir, "--out-dir", folder=True), *(outs if args.out_dir.is_dir() else [])]
         return [*recordings, args.rig], outs
     rec = args.recordings[0]
     out = args.out or Path(rec.stem + ".results.mcap")
