@@ -10,19 +10,17 @@ about its recording, shared with :class:`pipeline.follow.FollowSource`.
 
 from __future__ import annotations
 
-import os
 from collections import Counter
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
-
-from mcap.reader import make_reader
 
 from .chunk import Chunk, EventChunk, NS_PER_S
 from .codec import CodecError, decode_samples
 from .diagnostics import Coalescer, Diagnostic
 from .errors import UserError
-from .mcap_records import CHUNK, MAGIC, RECORD_HEADER
+from .mcap_records import MAGIC
 from .mcap_scan import McapScan, Problem, time_ordered
+from .mcap_summary import read_summary
 from .proto import BLADE_PASSAGES, SAMPLE_CHUNK
 from .quality import QualityConfig
 from .rechunk import ChannelState, Rechunker, message_problem
@@ -32,10 +30,6 @@ RIG_ATTACHMENT = "rig.toml"
 MAX_MESSAGE_SPAN_NS = 10 * NS_PER_S
 #: a channel ending this much (or one message span) before the others is reported
 MIN_EARLY_END_NS = NS_PER_S // 20
-#: the data's end is taken from at most this many chunks: for each channel the one that holds
-#: its last message (the summary knows only when the last messages start, not how many samples
-#: they hold)
-END_CHUNKS = 16
 
 
 class RecordingError(UserError, ValueError):
@@ -143,105 +137,13 @@ class McapSource(RecordingReader):
         self._read_summary()
         self._check_topics()
 
-    # -- the summary ---------------------------------------------------------------------
     def _read_summary(self) -> None:
-        self.index_problem: str | None = None   # why a summary's chunk index was not used
+        """The summary's channels, time span, attachments and metadata (:mod:`pipeline.mcap_summary`)."""
         with _open(self.path) as f:
-            self.summary = None
-            try:
-                self.summary = make_reader(f).get_summary()
-            except Exception:  # no footer, or a damaged summary: read linearly
-                self.summary = None
-            if self.summary is not None and self.summary.chunk_indexes:
-                self.index_problem = self._bad_index(f)
-            if self.summary is not None and self.summary.chunk_indexes and not self.index_problem:
-                s = self.summary
-                for ch in s.channels.values():
-                    schema = s.schemas.get(ch.schema_id)
-                    self.available[ch.topic] = schema.name if schema else ""
-                self.origin_ns = min(c.message_start_time for c in s.chunk_indexes)
-                self.end_ns = max(c.message_end_time for c in s.chunk_indexes)
-                self.end_ns = max(self.end_ns, self._data_end_ns(f))
-                self.attachments = self._read_attachments(f)
-                self.metadata = self._read_metadata(f)
-            else:
-                self.summary = None
-                self._scan_channels(f)
-
-    def _bad_index(self, f) -> str | None:
-        """Why the summary's chunk index cannot be trusted (an entry that points to no chunk
-        record of its length), or None."""
-        size = os.fstat(f.fileno()).st_size
-        for ci in self.summary.chunk_indexes:
-            pos = ci.chunk_start_offset
-            head = b""
-            if 0 <= pos < size:
-                f.seek(pos)
-                head = f.read(RECORD_HEADER)
-            ok = len(head) == RECORD_HEADER and head[0] == CHUNK
-            length = int.from_bytes(head[1:], "little") if ok else 0
-            if not ok or RECORD_HEADER + length != ci.chunk_length or pos + ci.chunk_length > size:
-                return (f"the summary's chunk index is damaged (its entry for the chunk of "
-                        f"{ci.message_start_time} ns points to no chunk at byte {pos}): the file "
-                        "is read linearly instead")
-        return None
-
-    def _data_end_ns(self, f) -> int:
-        """End of the samples of the last messages (the summary knows only when they start):
-        from the chunk holding each channel's last message (:data:`END_CHUNKS` at most)."""
-        s = self.summary
-        last: dict[int, object] = {}
-        for ci in s.chunk_indexes:
-            for cid in ci.message_index_offsets or {None: 0}:
-                if cid not in last or ci.message_end_time > last[cid].message_end_time:
-                    last[cid] = ci
-        chosen = sorted({c.chunk_start_offset: c for c in last.values()}.values(),
-                        key=lambda c: c.message_end_time)[-END_CHUNKS:]
-        scan = McapScan(f)
-        scan.schemas.update({k: v.name for k, v in s.schemas.items()})
-        scan.channels.update({k: (c.topic, c.schema_id) for k, c in s.channels.items()})
-        end = 0
-        for g in scan.indexed(chosen):
-            for m in g.messages:
-                ch = scan.channels.get(m.channel_id)
-                if ch is None or scan.schemas.get(ch[1]) != SAMPLE_CHUNK:
-                    continue
-                try:
-                    t0, rate, _, x = decode_samples(m.data)
-                except CodecError:
-                    continue
-                if message_problem(t0, rate, m.log_time) is None:
-                    end = max(end, t0 + round(len(x) * NS_PER_S / rate))
-        return end
-
-    def _scan_channels(self, f) -> None:
-        """No usable summary (a logger that died): channels and time span by a linear scan."""
-        scan = McapScan(f)
-        for g in scan.linear():
-            t0, t1 = g.start_ns, g.end_ns
-            self.origin_ns = t0 if self.origin_ns is None else min(self.origin_ns, t0)
-            self.end_ns = t1 if self.end_ns is None else max(self.end_ns, t1)
-        for topic, sid in scan.channels.values():
-            self.available[topic] = scan.schemas.get(sid, "")
-        self.attachments, self.metadata = scan.attachments, scan.metadata
-
-    def _read_attachments(self, f) -> dict[str, bytes]:
-        f.seek(0)
-        try:
-            return {a.name: a.data for a in make_reader(f).iter_attachments()}
-        except Exception:  # damaged index: find them by scanning
-            f.seek(0)
-            scan = McapScan(f)
-            for _ in scan.linear():
-                pass
-            return scan.attachments
-
-    def _read_metadata(self, f) -> dict[str, dict[str, str]]:
-        f.seek(0)
-        try:
-            return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
-        except Exception:
-            return {}
+            info = read_summary(f)
+        self.summary, self.index_problem = info.summary, info.index_problem
+        self.available, self.origin_ns, self.end_ns = info.available, info.origin_ns, info.end_ns
+        self.attachments, self.metadata = info.attachments, info.metadata
 
     def _check_topics(self) -> None:
         if self.topics is None:
