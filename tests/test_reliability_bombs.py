@@ -72,7 +72,7 @@ def test_a_bomb_is_a_damaged_chunk_and_memory_stays_bounded(bombed, command, tmp
 
 def standstill(path: Path, chunk_bytes: int) -> int:
     """A shaft at standstill: a constant tachometer in one chunk of about ``chunk_bytes``, written
-    by the official mcap writer (it compresses ~1500-fold); the samples written."""
+    by the official mcap writer (it compresses it about 1900-fold); the samples written."""
     with open(path, "wb") as f:
         w = Writer(f, compression=CompressionType.ZSTD, chunk_size=4 * chunk_bytes)
         w.start()
@@ -88,7 +88,7 @@ def standstill(path: Path, chunk_bytes: int) -> int:
     return n
 
 
-def test_an_honest_chunk_that_compresses_1500_fold_is_read(tmp_path):
+def test_an_honest_chunk_that_compresses_over_1000_fold_is_read(tmp_path):
     path = tmp_path / "standstill.mcap"
     n = standstill(path, 2 << 20)
     data = path.read_bytes()

@@ -212,13 +212,15 @@ def test_sigkill_leaves_results_readable_up_to_the_last_second(tmp_path):
     assert {d.kind for d in src.diagnostics} <= {"unfinished", "truncated"}
 
 
-def test_sigint_finishes_the_file_and_says_up_to_when(tmp_path):
+@pytest.mark.parametrize("sig, word", [(signal.SIGINT, "interrupted"), (signal.SIGTERM, "terminated")])
+def test_sigint_or_sigterm_finishes_the_file_and_says_up_to_when(tmp_path, sig, word):
     p, progress, x = start_slow_replay(tmp_path)
     wait_for(progress, p, 6.0)
-    p.send_signal(signal.SIGINT)
+    p.send_signal(sig)
     _, err = p.communicate(timeout=60)
-    assert p.returncode == 130, err
-    (line,) = [ln for ln in err.splitlines() if "interrupted" in ln]
+    assert p.returncode == 128 + sig, err
+    (line,) = err.strip().splitlines()
+    assert line.startswith(f"rotorscope: {word}: ")
     complete = float(line.split("complete up to ")[1].split(" s")[0])
     with open(tmp_path / "res.mcap", "rb") as f:
         assert make_reader(f).get_summary() is not None      # finished cleanly

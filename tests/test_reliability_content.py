@@ -17,6 +17,7 @@ from scipy.signal import butter, sosfilt
 
 import pipeline.chains as chains
 from _damage import records, sample_chunk, write, write_messages
+from test_reliability_cli import Diff
 from pipeline.cli import main
 from pipeline.diagnostics import Diagnostic
 from pipeline.mcap_source import McapSource
@@ -132,16 +133,6 @@ def test_a_recording_of_which_nothing_can_be_read_is_an_error(tmp_path, stand_in
     with open(tmp_path / "o.mcap", "rb") as f:    # the results say so too
         kinds = {Diagnostic.from_json(m.data).kind for _, _, m in make_reader(f).iter_messages()}
     assert "bad_message" in kinds
-
-
-class Diff:
-    """A two-input stand-in stage (the aligner needs equal rates)."""
-
-    def __init__(self, a, b, out):
-        from pipeline import Stage
-        self.__class__ = type("Diff", (Stage,), {"process": lambda s, x, y: [x.derive(
-            x.samples - y.samples, signal=out)]})
-        self.inputs, self.outputs = (a, b), (out,)
 
 
 def test_tachometers_at_different_rates_leave_only_the_torque_chain_out(tmp_path, monkeypatch, capsys):

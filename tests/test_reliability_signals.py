@@ -1,7 +1,8 @@
 """Signals at bad moments (issue 19, items 10 and 11; issue 18, --rerun-serve): SIGTERM finishes
 the results as SIGINT does, a signal just after the results file is created leaves a finished
 file, a signal during start-up is one line (no traceback), a SIGKILL before the first second
-leaves a file that says what it is, and the rerun server never outlives the replay."""
+leaves a file that says what it is, and the rerun server never outlives the replay. (SIGTERM
+in the middle of a replay: test_reliability_cli.py, beside SIGINT.)"""
 
 import signal
 import socket
@@ -17,7 +18,7 @@ from mcap.reader import make_reader
 from _damage import write
 from pipeline.mcap_source import McapSource
 from pipeline.testing import TORQUE_RIG
-from test_reliability_cli import ROOT, start_slow_replay, wait_for
+from test_reliability_cli import ROOT
 
 DEMO = ROOT / "recordings" / "torque_demo.mcap"
 
@@ -80,17 +81,6 @@ def test_sigkill_before_the_first_second_leaves_a_file_that_says_what_it_is(tmp_
     assert r.returncode == -signal.SIGKILL
     src = McapSource(tmp_path / "res.mcap")                 # header, rig and metadata are on disk
     assert src.rig_text == TORQUE_RIG and "replay" in src.metadata["rotorscope"]["command"]
-
-
-def test_sigterm_finishes_the_file_as_sigint_does(tmp_path):
-    p, progress, _ = start_slow_replay(tmp_path)
-    wait_for(progress, p, 4.0)
-    p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=60)
-    assert p.returncode == 143, err
-    (line,) = err.strip().splitlines()
-    assert line.startswith("rotorscope: terminated: ") and "is finished and complete up to" in line
-    assert finished(tmp_path / "res.mcap") and McapSource(tmp_path / "res.mcap").duration_s >= 3.0
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
