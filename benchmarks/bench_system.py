@@ -1,9 +1,11 @@
-"""Whole-process figures: ``replay`` start-up (numba cache warm and cold) and peak memory
-against recording length (it must not grow: the replay streams, never loads whole)."""
+"""Whole-process figures: what ``rotorscope replay`` prints and how long the command takes,
+``replay`` start-up (numba cache warm and cold) and peak memory against recording length (it
+must not grow: the replay streams, never loads whole)."""
 
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -13,6 +15,8 @@ from pathlib import Path
 from .timing import Row
 
 ROOT = Path(__file__).resolve().parents[1]
+#: separate runs of the command per recording (their range is reported: the host is shared)
+PRINTED_RUNS = 5
 # VmHWM, not getrusage's ru_maxrss: Linux carries ru_maxrss over from the forking parent
 RSS_SCRIPT = """
 import sys
@@ -35,9 +39,32 @@ def _peak_rss_mb(recording: Path, out: Path) -> float:
     return int(r.stdout.split()[-1]) / 1024
 
 
+def _printed(recording: Path, out: Path) -> tuple[float, float]:
+    """The "× real time" ``rotorscope replay`` prints on stderr, and the command's wall time."""
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "pipeline", "replay", str(recording), "--out", str(out)],
+                       check=True, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    return float(re.search(r"\(([0-9.]+)x real time\)\s*$", r.stderr).group(1)), wall
+
+
+def _printed_notes(tmp: Path) -> list[str]:
+    long = tmp / "torque_20s.mcap"
+    _cli("simulate", "torque", "--out", str(long), "--duration", "20", "--seed", "13")
+    notes = []
+    for rec in (ROOT / "recordings" / "torque_demo.mcap", long, ROOT / "recordings" / "clearance_demo.mcap"):
+        _printed(rec, tmp / "printed.mcap")            # the cache warm, as on a user's second run
+        runs = [_printed(rec, tmp / "printed.mcap") for _ in range(PRINTED_RUNS)]
+        x, wall = [r[0] for r in runs], [r[1] for r in runs]
+        notes.append(f"`rotorscope replay {rec.name}` prints {min(x):.0f}–{max(x):.0f}× real time "
+                     f"({PRINTED_RUNS} runs; the whole command takes {min(wall):.1f}–{max(wall):.1f} s wall)")
+    return notes
+
+
 def run() -> tuple[list[Row], list[str]]:
     notes = []
     tmp = Path(tempfile.mkdtemp(prefix="rotorscope-sys-"))
+    notes += _printed_notes(tmp)
     short = tmp / "short.mcap"
     _cli("simulate", "torque", "--out", str(short), "--duration", "0.2", "--seed", "11")
     _cli("replay", str(short), "--out", str(tmp / "warm.mcap"), "--quiet")  # warm the cache
