@@ -10,7 +10,7 @@ Each command names its input files and its outputs (``paths(args)`` in its modul
 - an output in a folder that does not exist, cannot be written (read-only, permissions) or
   whose file system has no space left.
 
-:func:`open_output` opens an output file locked against a second rotorscope writing it, with
+:func:`open_output` opens an output file locked (:func:`lock`) against a second rotorscope, with
 write errors that name the file (a disk that fills up later is one line too, see
 :func:`pipeline.cli.main`).
 """
@@ -114,23 +114,27 @@ class _Named(io.FileIO):
             raise OSError(e.errno, e.strerror, str(self.path)) from None
 
 
-def open_output(path: str | Path) -> io.BufferedWriter:
-    """Open an output file for writing, locked against a second rotorscope writing it.
-
-    The lock (``flock``, released when the file is closed or the process ends) is taken before
-    the file is truncated, so a second replay into the same file fails with one line and leaves
-    the first one's results alone.
-    """
-    path = Path(path)
+def lock(path: str | Path) -> int:
+    """A descriptor of ``path`` (created if need be, not truncated) holding an exclusive lock
+    (``flock``, released when it is closed or the process ends); :class:`UserError` if another
+    rotorscope holds it. Taken before anything is written, so a second replay into the same file
+    fails with one line and leaves the first one's output alone."""
     fd = os.open(path, os.O_WRONLY | os.O_CREAT, 0o666)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         os.close(fd)
         raise UserError(f"{path}: another rotorscope is writing this file") from None
+    return fd
+
+
+def open_output(path: str | Path) -> io.BufferedWriter:
+    """Open an output file for writing, locked (:func:`lock`) against a second rotorscope."""
+    path = Path(path)
+    fd = lock(path)
     if stat.S_ISREG(os.fstat(fd).st_mode):
         os.ftruncate(fd, 0)
     return io.BufferedWriter(_Named(fd, path))
 
 
-__all__ = ["Output", "check", "check_file", "check_folder", "open_output"]
+__all__ = ["Output", "check", "check_file", "check_folder", "lock", "open_output"]

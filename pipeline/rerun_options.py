@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .errors import UserError
 from .options import non_negative
+from .paths import lock
 from .rerun_sink import DEFAULT_BUDGET, RerunSink
 from .rerun_viewer import DEFAULT_URL, GRPC_PORT, LOCALHOST, WEB_PORT, RerunTargets, open_recording
 
@@ -53,9 +55,11 @@ class RerunOutput:
         self.targets = RerunTargets(save=args.rerun, connect=args.rerun_connect, serve=args.rerun_serve,
                                     bind=args.rerun_bind, grpc_port=args.rerun_port,
                                     web_port=args.rerun_web_port, spawn=args.rerun_spawn)
-        self.sinks, self.server = [], None
+        self.sinks, self.server, self._lock = [], None, None
         if not self.targets.any:
             return
+        if self.targets.save:   # the .rrd is rerun's to write; the lock keeps a second replay out
+            self._lock = lock(self.targets.save)
         if plan.others_left_out:
             print(f"rerun: {plan.others_left_out} of the recording's other channels are not shown "
                   f"(the first {len(plan.others)} are)", file=sys.stderr)
@@ -75,6 +79,9 @@ class RerunOutput:
     def stop(self) -> None:
         if self.server is not None:
             self.server.stop()
+        if self._lock is not None:
+            os.close(self._lock)
+            self._lock = None
 
 
 __all__ = ["RerunOutput", "add_arguments", "check_arguments"]

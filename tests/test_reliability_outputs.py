@@ -169,6 +169,10 @@ def test_a_second_replay_into_a_file_being_written_is_refused(rec, tmp_path, cap
         refused(["replay", rec, "--out", out], capsys, "another rotorscope is writing this file")
     assert out.read_bytes() == b"first replay's bytes"
     assert main(["replay", str(rec), "--out", str(out), "--quiet"]) == 0   # free again
+    rrd = tmp_path / "res.rrd"
+    with open_output(rrd):                  # a first replay writing its .rrd
+        refused(["replay", rec, "--out", tmp_path / "other.mcap", "--rerun", rrd], capsys,
+                "another rotorscope is writing this file")
 
 
 def test_dev_null_takes_results(rec, capsys):
