@@ -113,10 +113,13 @@ def fan_out(task: Callable[..., Any], calls: Sequence[tuple], *, jobs: int = 1,
         return out
     if jobs > 1 and len(calls) > 1:
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(jobs, len(calls)), mp_context=ctx) as pool:
+        pool = ProcessPoolExecutor(max_workers=min(jobs, len(calls)), mp_context=ctx)
+        try:
             futures = {pool.submit(task, *args): k for k, args in enumerate(calls)}
             for f in as_completed(futures):
                 done(futures[f], f.result())
+        finally:   # on Ctrl-C the tasks not started are dropped; the running ones finish their files
+            pool.shutdown(wait=True, cancel_futures=True)
         return out
     for k, args in enumerate(calls):
         done(k, task(*args))
