@@ -38,7 +38,7 @@ class Parser(argparse.ArgumentParser):
     """An option error is one line (``rotorscope replay: error: ...``) and exit status 2."""
 
     def error(self, message: str):
-        from .diagnostics import printable
+        from .errors import printable
         self.exit(2, printable(f"{self.prog}: error: {message} (see {self.prog} --help)") + "\n")
 
 
@@ -78,7 +78,7 @@ def _known_errors() -> tuple[type, ...]:
 
 def error_line(e: BaseException) -> str:
     """What the user is told about ``e``, as one line (no ``rotorscope: error:`` prefix)."""
-    from .diagnostics import printable
+    from .errors import printable
     if isinstance(e, _known_errors()):
         text = str(e)
     elif isinstance(e, OSError):   # reading or writing failed (disk full, I/O error)

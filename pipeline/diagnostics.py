@@ -13,16 +13,13 @@ clipped carrier gives one line per clipped stretch, not one per clipped peak.
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import asdict, dataclass
 from typing import Callable
 
 from .chunk import NS_PER_S
+from .errors import printable
 
 DIAGNOSTICS_TOPIC = "/diagnostics"
-#: characters a recording's strings (topic names, metadata) must not send to a terminal raw:
-#: C0/C1 controls (escape sequences) and the bidirectional overrides
-_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\u200e\u200f\u202a-\u202e\u2066-\u2069]")
 DIAGNOSTIC_SCHEMA_NAME = "rotorscope.Diagnostic"
 
 #: every kind of problem, with what the reader of the results should know about it
@@ -94,11 +91,6 @@ class Diagnostic:
         d = json.loads(data)
         d.pop("time_s", None)
         return Diagnostic(**d)
-
-
-def printable(text: str) -> str:
-    """``text`` with control characters shown escaped (``\\x1b``), safe to print on a terminal."""
-    return _UNPRINTABLE.sub(lambda m: m.group().encode("unicode_escape").decode("ascii"), text)
 
 
 Report = Callable[[Diagnostic], None]

@@ -31,9 +31,7 @@ from .mcap_records import MAGIC, RECORD_HEADER, Damaged, decompress, parse_chunk
 from .mcap_source import McapSource, RecordingError, RecordingReader
 from .proto import BLADE_PASSAGES, SAMPLE_CHUNK
 from .rechunk import Rechunker
-
-#: how long to wait for a logger that stopped writing (its file no longer grows) before ending
-FOLLOW_TIMEOUT_S = 10.0
+from .replay_options import FOLLOW_TIMEOUT_S
 #: how often a growing file is looked at for new records (a live viewer sees them this late)
 POLL_S = 0.05
 #: how often ``wait_for_data`` looks for the first message
@@ -243,18 +241,4 @@ def wait_for_data(path: Path, timeout_s: float, poll_s: float = DATA_POLL_S) -> 
         time.sleep(poll_s)
 
 
-def add_arguments(p) -> None:
-    """``--realtime``, ``--follow`` and ``--follow-timeout`` of ``rotorscope replay``."""
-    from .options import duration
-
-    g = p.add_argument_group("live playback")
-    g.add_argument("--realtime", action="store_true",
-                   help="pace the replay at recording speed (for watching it in rerun)")
-    g.add_argument("--follow", action="store_true",
-                   help="process a recording that is still being written, waiting for each new "
-                        "record; stop at its footer or after --follow-timeout without growth")
-    g.add_argument("--follow-timeout", type=duration, default=FOLLOW_TIMEOUT_S, metavar="S",
-                   help=f"with --follow: stop after S seconds without growth (default {FOLLOW_TIMEOUT_S:g})")
-
-
-__all__ = ["FollowSource", "add_arguments", "paced", "wait_for_data", "wait_for_file"]
+__all__ = ["FollowSource", "paced", "wait_for_data", "wait_for_file"]

@@ -20,8 +20,10 @@ import signal
 import sys
 import threading
 from collections import Counter
+from typing import TYPE_CHECKING
 
-from .diagnostics import Diagnostic
+if TYPE_CHECKING:
+    from .diagnostics import Diagnostic
 
 #: the signals that stop a command cleanly, with the word the stderr line uses
 SIGNALS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated"}

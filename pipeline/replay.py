@@ -19,18 +19,16 @@ from typing import Iterable, TextIO
 from .chunk import NS_PER_S
 from .diagnostics import DIAGNOSTICS_TOPIC
 from .errors import UserError
-from .follow import FOLLOW_TIMEOUT_S, FollowSource, paced
+from .follow import FollowSource, paced
 from .graph import Pipeline, Sink
 from .mcap_sink import McapSink
 from .mcap_source import McapSource, RecordingError
 from .plan import ReplayPlan, plan_replay
 from .progress import Progress
 from .reliability import Problems, ReplayInterrupted, StopOnInterrupt
+from .replay_options import DEFAULT_CHUNK_MS, FOLLOW_TIMEOUT_S
 from .rig import Rig
 
-#: processing chunk: larger amortises the per-chunk Python work (100 ms: 73x, 250 ms: 95x real
-#: time on a 20 s torque recording), smaller lowers the latency of live viewing; results are equal
-DEFAULT_CHUNK_MS = 250.0
 
 
 @dataclass

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 from .errors import UserError
 from .options import non_negative
 from .paths import lock
-from .rerun_sink import DEFAULT_BUDGET, RerunSink
+from .replay_options import DEFAULT_BUDGET
 from .rerun_viewer import DEFAULT_URL, GRPC_PORT, LOCALHOST, WEB_PORT, RerunTargets, open_recording
 
 if TYPE_CHECKING:
@@ -63,6 +63,8 @@ class RerunOutput:
         if plan.others_left_out:
             print(f"rerun: {plan.others_left_out} of the recording's other channels are not shown "
                   f"(the first {len(plan.others)} are)", file=sys.stderr)
+        from .rerun_sink import RerunSink   # rerun's SDK, imported only when a target is asked
+
         rec, self.server = open_recording(self.targets)
         if self.server is not None:
             print(f"rerun web viewer: {self.server.web_url}", file=sys.stderr)

@@ -35,14 +35,13 @@ from .decimation import Series, grid_ns
 from .diagnostics import DIAGNOSTICS_TOPIC
 from .display import BladeSplit, Guide
 from .errors import UserError
+from .replay_options import DEFAULT_BUDGET
 from .rerun_style import BLADE_PREFIX, LINE_WIDTH, SeriesStyle
 
 if TYPE_CHECKING:
     from .plan import ReplayPlan
 
 TIMELINE = "time"
-#: samples per series per second of recording shown (beyond it, min/max decimated)
-DEFAULT_BUDGET = 5_000
 #: samples are sent in batches of this much recording (fewer, larger messages to the viewer)
 BATCH_S = 2.0
 #: a live viewer is sent what is buffered at least this often (wall time)

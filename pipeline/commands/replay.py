@@ -12,7 +12,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from ..replay import DEFAULT_CHUNK_MS
+from ..replay_options import DEFAULT_CHUNK_MS
 
 NAME = "replay"
 GROUP = None
@@ -22,7 +22,7 @@ MAX_CHUNK_MS = 10_000.0
 
 
 def add_arguments(p) -> None:
-    from .. import follow, options, rerun_options
+    from .. import options, replay_options, rerun_options
 
     p.add_argument("recordings", nargs="+", type=Path, metavar="RECORDING",
                    help="bench recording (MCAP); several, folders or glob patterns: a batch replay")
@@ -46,7 +46,7 @@ def add_arguments(p) -> None:
                         "smaller, slower to write)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     rerun_options.add_arguments(p)
-    follow.add_arguments(p)
+    replay_options.add_live_arguments(p)
 
 
 def _batch(args) -> bool:

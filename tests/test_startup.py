@@ -1,0 +1,41 @@
+"""Start-up: ``rotorscope --help`` (and each command's) and an option error load none of the heavy
+libraries; a replay loads only what its rig's chains need. Imports, not times (speed lives in
+the benchmarks)."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+DEMO = Path(__file__).resolve().parents[1] / "recordings" / "torque_demo.mcap"
+
+#: what answering ``--help`` must not import
+HEAVY = ("numpy", "numba", "scipy", "mcap", "rerun", "matplotlib", "dask", "pipeline.sim")
+
+PROBE = """
+import sys
+from pipeline.cli import main
+code = main(sys.argv[1:])
+print("LOADED", " ".join(sorted(m for m in sys.modules if m.split(".")[0] in {"numpy", "numba", "scipy",
+      "mcap", "rerun", "matplotlib", "dask"} or m.startswith("pipeline.sim"))))
+"""
+
+
+def loaded(*argv: str) -> set[str]:
+    r = subprocess.run([sys.executable, "-c", PROBE, *argv], capture_output=True, text=True, )
+    return set(r.stdout.rsplit("LOADED", 1)[1].split())
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["replay", "--help"], ["replay", "x.mcap", "--chunk-ms", "nan"],
+                                  ["simulate", "torque", "--help"], ["view", "--help"]])
+def test_help_and_option_errors_load_no_heavy_library(argv):
+    mods = loaded(*argv)
+    assert not [m for m in mods if m.split(".")[0] in HEAVY or m.startswith("pipeline.sim")], mods
+
+
+def test_a_torque_replay_loads_neither_rerun_nor_the_simulators(tmp_path):
+    mods = loaded("replay", str(DEMO), "--end", "0.01", "--out", str(tmp_path / "r.mcap"), "--quiet")
+    assert "numba" in mods and "mcap" in mods
+    heavy = {m.split(".")[0] for m in mods} & {"rerun", "matplotlib", "dask"}
+    assert not heavy and not any(m.startswith("pipeline.sim") for m in mods), mods
