@@ -7,7 +7,8 @@ second the MCAP chunk in progress is finished and the file flushed, so that a re
 any moment leaves a file readable (linearly, see :mod:`pipeline.mcap_scan`) up to the last
 second or so; the header, the rig and the metadata are on disk from the start. Messages go into
 the file in log-time order: each waits until no topic being written can still give an earlier
-one (topics lag one another by the chains' latencies). Problems found in the recording go to
+one (topics lag one another by the chains' latencies; an ``expect``-ed topic not begun yet, as a
+smoother's output, holds them back for up to ``STALE_S`` of recording). Problems found in the recording go to
 ``/diagnostics`` as JSON messages (:mod:`pipeline.diagnostics`). The rig and the command line
 travel in the file: the rig as the ``rig.toml`` attachment (its times are 0, so that the same
 data make the same file), the command as metadata. The file is locked while it is written
@@ -67,9 +68,14 @@ class McapSink:
 
     def __init__(self, path: str | Path, *, rig_text: str | None = None, command: str | None = None,
                  source: str | None = None, topics=None, compression: str = "lz4",
-                 max_samples: int = MAX_SAMPLES, max_span_s: float = MAX_SPAN_S):
+                 max_samples: int = MAX_SAMPLES, max_span_s: float = MAX_SPAN_S, expect=()):
+        """``topics``: write only these; ``expect``: the topics the sink will be given (a chain's
+        outputs), so that one whose first samples come late (a smoother's lag) is waited for,
+        up to ``STALE_S`` of recording, before later messages are written."""
         self.path = Path(path)
         self.topics = None if topics is None else set(topics)
+        self.expect = set(expect)
+        self._first_ns: int | None = None    # log time of the first data handed in
         self.max_samples, self.max_span_s = max_samples, max_span_s
         self._file = open_output(self.path)
         self._writer = Writer(self._file, compression=COMPRESSION[compression], chunk_size=CHUNK_BYTES)
@@ -109,6 +115,8 @@ class McapSink:
             b = self._buffers[item.signal] = _Buffer(self._channel(item.signal, SAMPLE_CHUNK))
         if not len(item):
             return
+        if self._first_ns is None:
+            self._first_ns = item.t0_ns
         dtype = item.samples.dtype
         if b.count and (item.start != b.start + b.count or dtype != b.dtype
                         or item.rate_hz != b.rate_hz or item.unit != b.unit):
@@ -181,17 +189,21 @@ class McapSink:
         heapq.heappush(self._held, (log_time, self._serial, channel_id, data, sequence))
         self._serial += 1
 
+    def _watermark(self) -> int | None:
+        """The log time up to which no topic being written can still give a message (None: any)."""
+        stale = (self.written_ns or 0) - STALE_S * NS_PER_S
+        nexts = [n for b in self._buffers.values()
+                 if (n := b.next_ns()) is not None and (b.end_ns or 0) >= stale]
+        waiting = any((b := self._buffers.get(t)) is None or b.next_ns() is None for t in self.expect)
+        if waiting and self._first_ns is not None and self._first_ns >= stale:
+            nexts.append(self._first_ns)    # an expected topic has not begun: it may begin there
+        if nexts:
+            return min(nexts)
+        return -1 if self._buffers else None   # topics registered but none has data yet: hold
+
     def _release(self, everything: bool = False) -> None:
         """Write the held messages no topic being written can still precede."""
-        if everything:
-            upto = None
-        else:
-            stale = (self.written_ns or 0) - STALE_S * NS_PER_S
-            nexts = [n for b in self._buffers.values()
-                     if (n := b.next_ns()) is not None and (b.end_ns or 0) >= stale]
-            upto = min(nexts) if nexts else None
-            if upto is None and self._buffers:
-                return
+        upto = None if everything else self._watermark()
         while self._held and (upto is None or self._held[0][0] <= upto):
             t, _, cid, data, seq = heapq.heappop(self._held)
             self._writer.add_message(cid, t, data, t, seq)
@@ -205,6 +217,8 @@ class McapSink:
         cols = dict(ev.fields)
         cols["t_ns"] = ev.t_ns
         t0 = int(cols["t_ns"][0])
+        if self._first_ns is None:
+            self._first_ns = t0
         self._hold(b.channel_id, t0, encode_passages(cols), b.sequence)
         b.sequence += 1
         b.end_ns = int(cols["t_ns"][-1]) + 1

@@ -45,6 +45,11 @@ class ReplayStats:
         return self.recording_s / self.wall_s if self.wall_s > 0 else float("inf")
 
 
+def matches(topic: str, patterns: Iterable[str]) -> bool:
+    """Whether ``topic`` matches one of the glob ``patterns``."""
+    return any(fnmatch.fnmatchcase(topic, p) for p in patterns)
+
+
 class TopicFilter:
     """A sink wrapper passing only the topics that match one of the glob patterns."""
 
@@ -55,7 +60,7 @@ class TopicFilter:
     def write(self, item) -> None:
         ok = self._seen.get(item.signal)
         if ok is None:
-            ok = self._seen[item.signal] = any(fnmatch.fnmatchcase(item.signal, p) for p in self.patterns)
+            ok = self._seen[item.signal] = matches(item.signal, self.patterns)
         if ok:
             self.sink.write(item)
 
@@ -111,7 +116,8 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
         raise UserError("a followed recording is read whole: no --start/--end with --follow")
     plan = recording if isinstance(recording, ReplayPlan) else plan_replay(recording, rig)
     stages = plan.stages()
-    check_request(plan, None if follow else start_s, end_s, topics, written_topics(plan, stages, raw))
+    written = written_topics(plan, stages, raw)
+    check_request(plan, None if follow else start_s, end_s, topics, written)
     problems = Problems(plan.origin_ns, stream=stderr)
     inputs = plan.inputs + plan.others if raw_sinks else plan.inputs  # a simulator's truth, too
     stop = StopOnInterrupt()
@@ -130,7 +136,8 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
     with stop:   # from the results file's creation on, a signal only asks to stop
         mcap_sink = None
         if out is not None:
-            mcap_sink = McapSink(out, rig_text=plan.rig.text, command=command,
+            expect = [t for t in written if t != DIAGNOSTICS_TOPIC and (not topics or matches(t, topics))]
+            mcap_sink = McapSink(out, rig_text=plan.rig.text, command=command, expect=expect,
                                  source=str(plan.recording), compression=compression)
             problems.sinks.append(mcap_sink)
         all_sinks = ([mcap_sink] if mcap_sink else []) + list(sinks)
