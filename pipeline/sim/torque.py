@@ -23,6 +23,7 @@ from pipeline.mcap_sink import McapSink
 from pipeline.rig import dump_rig
 from stages.torque.model import inertia_factor, stiffness  # the forward forms (eq. 22)
 
+from .torque_families import is_family, realise
 from .torque_physics import _derivs, first_order_lowpass, integrate, sensor_signal
 
 BLOCK_S = 0.5  # seconds of recording integrated and written at a time
@@ -90,7 +91,8 @@ class TorqueScenario:
 
 
 def load_scenario(path: str | Path, **overrides) -> TorqueScenario:
-    """Read a scenario TOML; ``overrides`` (e.g. seed, duration_s) win over the file."""
+    """Read a scenario TOML; ``overrides`` (e.g. seed, duration_s) win over the file. A family
+    (``torque_families.py``) gives its realisation ``seed``."""
     p = Path(path)
     try:
         raw = tomllib.loads(p.read_text(encoding="utf-8"))
@@ -98,7 +100,10 @@ def load_scenario(path: str | Path, **overrides) -> TorqueScenario:
         raise UserError(f"{p}: cannot read scenario: {e.strerror}") from None
     except tomllib.TOMLDecodeError as e:
         raise UserError(f"{p}: not valid TOML: {e}") from None
-    return scenario_from_dict(raw | {k: v for k, v in overrides.items() if v is not None}, str(p))
+    over = {k: v for k, v in overrides.items() if v is not None}
+    if is_family(raw):  # a family: the seed picks the realisation
+        raw = realise(raw, over.pop("seed", raw.get("seed", 0)), feasible)
+    return scenario_from_dict(raw | over, str(p))
 
 
 def scenario_from_dict(raw: dict, source: str = "scenario") -> TorqueScenario:
@@ -114,6 +119,20 @@ def scenario_from_dict(raw: dict, source: str = "scenario") -> TorqueScenario:
     if not float(s.sample_rate_hz / s.truth_rate_hz).is_integer():
         raise UserError(f"{source}: truth_rate_hz must divide sample_rate_hz")
     return s
+
+
+def feasible(raw: dict) -> bool:
+    """Whether a scenario dict can be simulated: its damping exceeds the propeller loads' own."""
+    s = scenario_from_dict(dict(raw))
+    (i1, i2) = s.gear_ratios
+    wb0 = s.speed_rpm * 2 * math.pi / 60 / (i1 + i2)
+    q1, q2 = (i * s.design_torque_nm / wb0 ** 2 for i in (i1, i2))
+    return s.damping_ratio > modal_damping(s, 0.0, q1, q2, wb0)
+
+
+def family_scenario(path: str | Path, seed: int) -> TorqueScenario:
+    """Realisation ``seed`` of a family file (``recordings/scenarios/torque_family_*.toml``)."""
+    return load_scenario(path, seed=seed)
 
 
 def _profile(points: list, t: np.ndarray) -> np.ndarray:
