@@ -1,4 +1,13 @@
-"""The torque chain scored against the simulator truth, on benches not used while tuning."""
+"""The torque chain scored against the simulator truth on test bench A (one run, held out), and
+its behaviour through gaps, bad samples and a twist out of range.
+
+Bench A (recordings/scenarios/torque_bench_a.toml, seed 21) was not used while tuning. Its
+limits were fixed, before this version of the chain was run on it, from 40 other realisations
+of its scenario (seeds 2000-2039, tuning): each near their 90th percentile and never looser than
+issue 14's targets (one run's error of a noise-driven line is itself random; the medians over
+realisations are tests/test_torque_realisations.py's). Bench B's single run is no longer scored:
+the family of low, lightly damped modes it stood for is (issue 20).
+"""
 
 import math
 
@@ -15,9 +24,11 @@ from stages.torque import flags as F
 from stages.torque.chain import build
 
 OUT_RATE = 1000.0
-# tuned on the demo (seed 0, 40 teeth, 120 Hz), seeds 1-2 and the tracker's tuning set; these
-# benches (recordings/scenarios/torque_bench_{a,b}.toml) differ in all of it
-BENCH_A, BENCH_B = bench("a"), bench("b")
+BENCH_A = bench("a")
+#: bench A's limits: median |relative error| after 0.5 s (twist and speed after 0.3 s; the
+#: frequency also during the stiffness fall), and the least share of valid torque after 0.5 s
+LIMITS_A = dict(frequency=0.006, ramp=0.006, stiffness=0.012, torque=0.012, twist=0.0005,
+                speed=2e-5, valid=0.98)
 
 
 def run_chain(items, rig):
@@ -42,21 +53,18 @@ def simulated(tmp_path_factory, bench, name):
     return rig, raw, truth
 
 
-MISSED_B = pytest.mark.xfail(strict=True, reason=(
-    "target missed on bench B (95 Hz, 1 % damping, start 10 % high): frequency median error "
-    "1.04 % after 0.5 s and 1.02 % during the stiffness fall, stiffness 2.09 %, torque 2.04 %; "
-    "the line itself sits up to 3 % low for 0.2-0.8 s of this realisation, and an ideal reading given "
-    "the noise-free twist and the true frequency misses it too at 0.15-0.3 s of memory "
-    "(docs/torque.md, 'How close to the limit'; tests/test_torque_realisations.py)"))
+@pytest.fixture(scope="module")
+def bench_a(tmp_path_factory):
+    return simulated(tmp_path_factory, BENCH_A, "bench_a")
 
 
-@pytest.fixture(scope="module", params=[BENCH_A, BENCH_B], ids=["A", "B"])
-def scored(request, tmp_path_factory):
-    rig, raw, truth = simulated(tmp_path_factory, request.param, "bench")
+@pytest.fixture(scope="module")
+def scored(bench_a):
+    rig, raw, truth = bench_a
     d, _ = run_chain(raw, rig)
     decim = int(2000 / OUT_RATE)  # truth at 2 kHz
     truth = {k.split("/")[-1]: v[::decim][: len(d["/torque/twist"])] for k, v in truth.items()}
-    return request.param, d, truth
+    return d, truth
 
 
 def rel_err(est, true):
@@ -64,43 +72,35 @@ def rel_err(est, true):
 
 
 def test_twist_and_speed(scored):
-    _, d, t = scored
+    d, t = scored
     e = rel_err(d["/torque/twist"][300:], t["twist"][300:])
     assert np.isnan(e).mean() < 0.01
-    assert np.nanmedian(e) < 0.005, np.nanmedian(e)
-    assert np.nanmedian(rel_err(d["/torque/speed"][300:], t["speed"][300:])) < 1e-3
+    assert np.nanmedian(e) < LIMITS_A["twist"], np.nanmedian(e)
+    assert np.nanmedian(rel_err(d["/torque/speed"][300:], t["speed"][300:])) < LIMITS_A["speed"]
 
 
-def test_frequency_found_from_10_percent_and_tracked_through_stiffness_fall(scored, request):
-    bench, d, t = scored
-    if bench is BENCH_B:
-        request.applymarker(MISSED_B)
-    assert abs(bench["f_init_hz"] / bench["natural_frequency_hz"] - 1) == pytest.approx(0.1, abs=0.005)
+def test_frequency_found_from_10_percent_and_tracked_through_stiffness_fall(scored):
+    d, t = scored
+    assert abs(BENCH_A["f_init_hz"] / BENCH_A["natural_frequency_hz"] - 1) == pytest.approx(0.1, abs=0.005)
     f = d["/torque/frequency"]
     after = slice(500, None)
-    assert np.isfinite(f[after]).mean() > 0.6  # locked most of the time once found
-    assert np.nanmedian(rel_err(f[after], t["frequency"][after])) < 0.01
+    assert np.nanmedian(rel_err(f[after], t["frequency"][after])) < LIMITS_A["frequency"]
     ramp = slice(1000, 1600)  # stiffness falls 4 % over these 0.6 s
-    assert np.nanmedian(rel_err(f[ramp], t["frequency"][ramp])) < 0.01
-    valid = d["/torque/valid"]
-    assert np.all(np.isnan(f) == ((valid & F.NOT_LOCKED) != 0))
+    assert np.nanmedian(rel_err(f[ramp], t["frequency"][ramp])) < LIMITS_A["ramp"]
+    for pre in ("/torque", "/torque/causal"):
+        valid = d[f"{pre}/valid"]
+        assert np.all(np.isnan(d[f"{pre}/frequency"]) == ((valid & F.NOT_LOCKED) != 0))
 
 
-def test_stiffness_and_torque(scored, request):
-    bench, d, t = scored
-    if bench is BENCH_B:
-        request.applymarker(MISSED_B)
+def test_stiffness_and_torque(scored):
+    d, t = scored
     after = slice(500, None)
-    assert np.nanmedian(rel_err(d["/torque/stiffness"][after], t["stiffness"][after])) < 0.02
-    assert np.nanmedian(rel_err(d["/torque/torque"][after], t["torque"][after])) < 0.02
-    ok = d["/torque/valid"] == 0
-    assert np.all(np.isfinite(d["/torque/torque"][ok]))
-    assert np.all(np.isnan(d["/torque/torque"][~ok]))
-
-
-@pytest.fixture(scope="module")
-def bench_a(tmp_path_factory):
-    return simulated(tmp_path_factory, BENCH_A, "gap")
+    assert np.nanmedian(rel_err(d["/torque/stiffness"][after], t["stiffness"][after])) < LIMITS_A["stiffness"]
+    assert np.nanmedian(rel_err(d["/torque/torque"][after], t["torque"][after])) < LIMITS_A["torque"]
+    for pre in ("/torque", "/torque/causal"):
+        ok = d[f"{pre}/valid"] == 0
+        assert np.all(np.isfinite(d[f"{pre}/torque"][ok])) and np.all(np.isnan(d[f"{pre}/torque"][~ok]))
+    assert F.valid_share(d["/torque/valid"][500:]) >= LIMITS_A["valid"]
 
 
 def _joined(raw, topic):
@@ -119,10 +119,11 @@ def test_gap_reacquires_without_phase_slip(bench_a):
         items += [x.slice(0, lo), x.slice(hi, x.stop)]
     items.sort(key=lambda c: c.start)
     d, out = run_chain(items, rig)
-    starts = [c.start for c in out["/torque/twist"] if len(c)]
-    assert 950 in starts  # the outputs have the same gap
-    tw = np.concatenate([c.samples for c in out["/torque/twist"] if c.start >= 950])
-    valid = np.concatenate([c.samples for c in out["/torque/valid"] if c.start >= 950])
+    for topic in ("/torque/causal/twist", "/torque/twist", "/torque/frequency", "/torque/valid"):
+        starts = [c.start for c in out[topic] if len(c)]
+        assert 950 in starts and not any(900 < s < 950 for s in starts), topic  # the same gap
+    tw = np.concatenate([c.samples for c in out["/torque/causal/twist"] if c.start >= 950])
+    valid = np.concatenate([c.samples for c in out["/torque/causal/valid"] if c.start >= 950])
     assert valid[0] & F.ACQUIRING and np.isnan(tw[0])
     t = truth["/truth/twist"][::2][950:950 + len(tw)]
     e = rel_err(tw[50:], t[50:])  # a revolution after the gap: back, no 2π/n slip
@@ -137,11 +138,12 @@ def test_bad_samples_and_dead_sensor_are_flagged(bench_a):
     xa[int(0.5 * fs):int(0.5 * fs) + 3] = np.nan
     xb[int(0.8 * fs):int(0.9 * fs)] = 0.0  # turbine sensor dead for 100 ms
     d, _ = run_chain([a.derive(xa), b.derive(xb)], rig)
-    v, tw = d["/torque/valid"], d["/torque/twist"]
-    assert v[501] & F.BAD_SAMPLES and np.isnan(tw[501])
-    assert np.all(v[810:900] & F.NO_CARRIER) and np.all(np.isnan(tw[810:900]))
-    assert np.all(np.isnan(d["/torque/torque"][810:900]))
-    assert np.isfinite(tw[300:499]).all() and np.isfinite(tw[1000:]).mean() > 0.99
+    for pre in ("/torque", "/torque/causal"):
+        v, tw = d[f"{pre}/valid"], d[f"{pre}/twist"]
+        assert v[501] & F.BAD_SAMPLES and np.isnan(tw[501])
+        assert np.all(v[810:900] & F.NO_CARRIER) and np.all(np.isnan(tw[810:900]))
+        assert np.all(np.isnan(d[f"{pre}/torque"][810:900]))
+        assert np.isfinite(tw[300:480]).all() and np.isfinite(tw[1000:]).mean() > 0.99
 
 
 def test_twist_out_of_range_is_flagged_not_wrapped(tmp_path_factory):

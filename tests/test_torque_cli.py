@@ -1,7 +1,18 @@
-"""End to end: simulate torque -> replay -> score against the truth; calibrate ψ0."""
+"""End to end: simulate torque -> replay -> score against the truth; calibrate ψ0; a family's
+realisation from the command line; replay says when it cannot measure.
+
+The end-to-end bench (seed 57) was not used while tuning. Its limits were fixed, before this
+version of the chain was run on it, from 40 other realisations of its scenario (seeds
+2000-2039, tuning), near their 90th percentile and never looser than issue 14's targets but for
+the twist: at 7.4 samples per tooth (60 kHz, 44 teeth, 11 krpm) the straight lines the tooth
+demodulation integrates miss the carrier's curvature by about 1 mrad a tooth, and those
+realisations read the twist within 0.086 % (median; 0.090 % at the 90th percentile).
+"""
 
 import numpy as np
 import pytest
+
+from stages.torque import flags as F
 
 from pipeline.cli import main
 from pipeline.graph import collect
@@ -23,6 +34,8 @@ f_min_hz = 120.0
 f_max_hz = 300.0
 f_init_hz = 207.0
 """
+#: median |relative error| after 0.6 s, and the least share of valid torque
+LIMITS_E2E = dict(frequency=0.006, stiffness=0.012, torque=0.012, twist=0.001, speed=3e-5, valid=0.98)
 
 
 @pytest.fixture(scope="module")
@@ -39,23 +52,19 @@ def replayed(tmp_path_factory):
 
 def test_simulate_then_replay_scores_against_truth(replayed):
     r, truth = replayed
-    for topic in ("speed", "twist", "frequency", "stiffness", "torque", "valid"):
-        assert len(r[f"/torque/{topic}"]) == 1600
-    for topic in ("gearbox/carrier", "turbine/vibration", "tracker/turbine/env_mid", "phase"):
-        assert len(r[f"/torque/{topic}"])
+    for topic in ("speed", "twist", "frequency", "stiffness", "torque", "valid", "causal/frequency",
+                  "causal/twist", "causal/torque", "causal/valid"):
+        assert len(r[f"/torque/{topic}"]) == 1600, topic
+    for topic in ("gearbox/carrier", "turbine/vibration", "tracker/turbine/env_mid", "phase",
+                  "phase/teeth", "phase/vibration", "tracker/phase/lbr", "tracker/gearbox/spread"):
+        assert len(r[f"/torque/{topic}"]), topic
     after = slice(600, None)
-    tw = r["/torque/twist"][after] / truth["/truth/twist"][after] - 1
-    assert np.nanmedian(np.abs(tw)) < 0.005
-    sp = r["/torque/speed"][after] / truth["/truth/speed"][after] - 1
-    assert np.nanmedian(np.abs(sp)) < 1e-3
-    f = r["/torque/frequency"][after] / truth["/truth/frequency"][after] - 1
-    assert np.isfinite(f).mean() > 0.5
-
-
-def test_replayed_torque_within_2_percent(replayed):
-    r, truth = replayed
-    tq = r["/torque/torque"][600:] / truth["/truth/torque"][600:] - 1
-    assert np.nanmedian(np.abs(tq)) < 0.02
+    for k in ("twist", "speed", "frequency", "stiffness", "torque"):
+        e = np.abs(r[f"/torque/{k}"][after] / truth[f"/truth/{k}"][after] - 1)
+        assert np.nanmedian(e) < LIMITS_E2E[k], (k, np.nanmedian(e))
+    valid = r["/torque/valid"][after]
+    assert F.valid_share(valid) >= LIMITS_E2E["valid"]
+    assert np.array_equal(np.isnan(r["/torque/torque"]), r["/torque/valid"] != 0)
 
 
 def test_calibrate_psi0_from_zero_torque_then_twist_is_right(tmp_path):
@@ -127,3 +136,38 @@ def test_tooth_table_resolves_twist_within_a_revolution(tmp_path):
     assert corrected < 0.03 and corrected < uncorrected / 5, (corrected, uncorrected)
     assert main(["replay", str(rl), "--out", str(res), "--quiet"]) == 0  # no table: no such topic
     assert "/torque/twist_tooth" not in collect(McapSource(res))
+
+
+def test_a_family_realisation_from_the_command_line(tmp_path):
+    """``simulate torque --scenario FAMILY --seed N`` writes realisation N of the family: the
+    same file for the same seed, another bench for another seed."""
+    from pathlib import Path
+    family = Path(__file__).resolve().parents[1] / "recordings" / "scenarios" / "torque_family_phase.toml"
+    runs = {}
+    for name, seed in (("a", 3150), ("b", 3150), ("c", 3151)):
+        out = tmp_path / f"{name}.mcap"
+        assert main(["simulate", "torque", "--scenario", str(family), "--seed", str(seed),
+                     "--duration", "0.05", "--out", str(out)]) == 0
+        runs[name] = (McapSource(out).rig_text, collect(McapSource(out))["/tach1/raw"])
+    assert runs["a"][0] == runs["b"][0] and np.array_equal(runs["a"][1], runs["b"][1])
+    assert runs["a"][0] != runs["c"][0]
+
+
+def test_replay_says_once_when_no_route_finds_the_line(tmp_path, capsys):
+    """No additive EMF and no ripple to drive the mode: no route has a line, the torque is never
+    valid, and replay says so once on stderr and in /diagnostics, naming the routes."""
+    scen = tmp_path / "quiet.toml"
+    scen.write_text(SCENARIO.replace("duration_s = 1.6", "duration_s = 1.5")
+                    + "vibration_v_per_rad_s = 0.0\nripple_nm = 0.0\n")
+    rec, res = tmp_path / "quiet.mcap", tmp_path / "res.mcap"
+    assert main(["simulate", "torque", "--scenario", str(scen), "--out", str(rec)]) == 0
+    assert main(["replay", str(rec), "--out", str(res), "--quiet"]) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if "cannot_measure" in line]
+    assert len(err) == 1 and "no torsional line on any route for 1 s" in err[0]
+    assert all(f"{route} " in err[0] for route in ("gearbox", "turbine", "phase"))
+    r = collect(McapSource(res))
+    assert F.valid_share(r["/torque/valid"]) == 0.0
+    from mcap.reader import make_reader
+    with open(res, "rb") as f:
+        kinds = [m.data for _, ch, m in make_reader(f).iter_messages() if ch.topic == "/diagnostics"]
+    assert sum(b"cannot_measure" in k for k in kinds) == 1

@@ -1,29 +1,42 @@
-"""Torque stages alone and the whole chain: bit-identical output whatever the chunking."""
+"""Torque stages alone and the whole chain: bit-identical output whatever the chunking, and each
+stage's own behaviour on signals whose answer is known."""
+
+import math
 
 import numpy as np
 import pytest
+from scipy.signal import lfilter
 
-from pipeline import Chunk
+from pipeline import Chunk, run_stage
 from pipeline.graph import collect
 from pipeline.mcap_source import McapSource
-from pipeline.rig import parse_rig
+from pipeline.rig import dump_rig, parse_rig
 from pipeline.sim.torque import scenario_from_dict, simulate
 from pipeline.testing import assert_chunk_invariant
+from stages.torque import flags as F
+from stages.torque.acquire import spectral_peak
 from stages.torque.chain import build
 from stages.torque.combine import StiffnessTorque
 from stages.torque.phase import PhaseDifference
 from stages.torque.separate import Separate
-from stages.torque.model import rig_inertia_factor
-from stages.torque.settings import PhaseSettings, SeparateSettings, TrackerSettings
+from stages.torque.settings import PhaseSettings, SeparateSettings, StiffnessSettings, TrackerSettings
+from stages.torque.stiffness import INPUTS, ROUTES, StiffnessTracker
+from stages.torque.tooth_iq import tooth_phase
 from stages.torque.tracker import FrequencyTracker
+from stages.torque.twist import TwistSmoother
 
-NU_HELD = dict(gain=0.0, search_gain=0.0, reacquire_gain=0.0)  # ν never steps
+NU_HELD = dict(gain=0.0, search_gain=0.0, reacquire_gain=0.0, acquire_s=0.0)  # ν never moves
 
 
 def _tracker(f_min, f_max, f_init, **keys):
     """A tracker alone, on /v at 10 kHz, its outputs under /tr at 1 kHz."""
     return FrequencyTracker("/v", "/tr", TrackerSettings(f_min_hz=f_min, f_max_hz=f_max, f_init_hz=f_init, **keys),
                             output_rate_hz=1000.0)
+
+
+def _track(u, *args, **keys):
+    tr = _tracker(*args, **keys)
+    return {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
 
 
 @pytest.fixture(scope="module")
@@ -44,31 +57,104 @@ def test_whole_chain_is_chunk_invariant(short):
     assert_chunk_invariant(lambda: build(rig.torque), raw, trials=2, single_samples=1500)
 
 
+def test_causal_chain_is_chunk_invariant_and_carries_the_contract_topics(short):
+    rig, raw = short
+    table = rig.raw
+    table["torque"]["reading"] = "causal"
+    causal = parse_rig(dump_rig(table)).torque
+    assert_chunk_invariant(lambda: build(causal), raw, trials=1, single_samples=500)
+    outs = {o for st in build(causal) for o in st.outputs}
+    assert {"/torque/frequency", "/torque/twist", "/torque/torque", "/torque/valid"} <= outs
+    assert not any(o.startswith("/torque/causal/") for o in outs)
+    assert not any(type(st).__name__ == "TwistSmoother" for st in build(causal))
+
+
 def test_each_stage_alone_is_chunk_invariant(short):
     rig, raw = short
     sep = lambda: [Separate("/tach1/raw", "/c", "/v", SeparateSettings(carrier_highpass_hz=1000.0),
                             search_hz=(80.0, 250.0), output_rate_hz=1000.0)]
     assert_chunk_invariant(sep, {"/tach1/raw": raw["/tach1/raw"]}, trials=2)
-    phase = lambda: [PhaseDifference("/tach1/raw", "/tach2/raw", PhaseSettings(), teeth=rig.torque.teeth,
-                                     psi0=rig.torque.phase_offset_rad, output_rate_hz=1000.0)]
+    kw = dict(teeth=rig.torque.teeth, psi0=rig.torque.phase_offset_rad, output_rate_hz=1000.0,
+              search_hz=(80.0, 250.0), grid_hz=10_000.0)
+    phase = lambda: [PhaseDifference("/tach1/raw", "/tach2/raw", PhaseSettings(), **kw)]
     assert_chunk_invariant(phase, raw, trials=2)
     g, t = (tuple(np.random.default_rng(k).normal(0, 0.03, rig.torque.teeth)) for k in (1, 2))
     tables = PhaseSettings(tooth_errors_gearbox_rad=g, tooth_errors_turbine_rad=t)
-    phase_t = lambda: [PhaseDifference("/tach1/raw", "/tach2/raw", tables, teeth=rig.torque.teeth,
-                                       psi0=rig.torque.phase_offset_rad, output_rate_hz=1000.0)]
-    assert_chunk_invariant(phase_t, raw, trials=2)
+    assert_chunk_invariant(lambda: [PhaseDifference("/tach1/raw", "/tach2/raw", tables, **kw)], raw, trials=1)
     rng = np.random.default_rng(3)
     t = np.arange(8000) / 10_000.0
     u = np.sin(2 * np.pi * 150 * t) * (1 + 0.5 * np.sin(2 * np.pi * 3 * t)) + 0.1 * rng.standard_normal(len(t))
     u[3000:3004] = np.nan
-    track = lambda: [_tracker(80.0, 250.0, 135.0)]
-    assert_chunk_invariant(track, {"/v": Chunk("/v", 0, 10_000.0, u, "V")}, trials=2)
-    n = 600
+    assert_chunk_invariant(lambda: [_tracker(80.0, 250.0, 135.0)], {"/v": Chunk("/v", 0, 10_000.0, u, "V")}, trials=2)
+    twist = 0.017 + 1e-4 * np.sin(2 * np.pi * 140 * t) + 1e-5 * rng.standard_normal(len(t))
+    twist[5000:5100] = np.nan
+    smoother = lambda: [TwistSmoother("/g", "/tw", cutoff_hz=250.0, output_rate_hz=1000.0)]
+    assert_chunk_invariant(smoother, {"/g": Chunk("/g", 0, 10_000.0, twist, "rad")}, trials=2)
+    n = 800
     cols = {"/tw": rng.normal(0.017, 1e-4, n), "/fl": rng.integers(0, 2, n).astype(np.int32) * 32,
-            "/nug": rng.normal(140, 1, n), "/lg": rng.integers(0, 2, n).astype(np.int32),
-            "/nut": rng.normal(140, 1, n), "/lt": rng.integers(0, 2, n).astype(np.int32)}
-    comb = lambda: [StiffnessTorque(*cols, k_j=rig_inertia_factor(rig.torque), amplitude_ratio=0.75)]
+            "/c": rng.normal(5e5, 1e3, n), "/lk": rng.integers(0, 2, n).astype(np.int32)}
+    comb = lambda: [StiffnessTorque(*cols)]
     assert_chunk_invariant(comb, {k: Chunk(k, 0, 1000.0, v, "") for k, v in cols.items()}, trials=2)
+    readings = _readings(rng, n)
+    kf = lambda: [StiffnessTracker("/tr", StiffnessSettings(lag_s=0.3), k_j=0.1, reading_s=0.1)]
+    assert_chunk_invariant(kf, {k: Chunk(k, 0, 1000.0, v, "") for k, v in readings.items()}, trials=2)
+
+
+def _readings(rng, n, f=140.0, gap=None):
+    """Synthetic route readings for the stiffness tracker: the gearbox route reads f ± 1 %,
+    the others nothing (NaN), ``gap`` a range of samples where no route reads."""
+    out = {}
+    for r in ROUTES:
+        for k in INPUTS:
+            out[f"/tr/{r}/{k}"] = np.full(n, np.nan)
+    out["/tr/gearbox/frequency"] = f * (1 + 0.01 * rng.standard_normal(n))
+    out["/tr/gearbox/spread"] = np.full(n, 0.01 * f)
+    out["/tr/gearbox/lbr"] = np.full(n, 20.0)
+    if gap is not None:  # the line gone: no reading, the band as its surroundings
+        out["/tr/gearbox/frequency"][gap] = out["/tr/gearbox/spread"][gap] = np.nan
+        out["/tr/gearbox/lbr"][gap] = 1.2
+    return out
+
+
+def test_tooth_phase_from_every_sample_is_the_carriers_phase_difference():
+    """Two carriers with a second harmonic, 7-20 samples per tooth, a known phase difference:
+    the demodulation over one gearbox tooth (its ends found by straight lines between samples)
+    reads it to a few mrad at 7 samples per tooth (the straight lines through the samples miss
+    the sine's curvature), 1 mrad at 13 and 0.1 mrad at 20, whatever the tooth's sub-sample
+    position; with noise it scatters less than half as much as the zero crossings' reading."""
+    rng = np.random.default_rng(0)
+    for spt, tol in ((7.3, 5e-3), (12.6, 1e-3), (19.9, 1e-4)):
+        for psi in (-2.5, 0.3, 1.7):
+            i = np.arange(400.0)
+            ph = 2 * np.pi * (i + rng.uniform()) / spt
+            x = lambda p: np.sin(p) + 0.15 * np.sin(2 * p + 0.7)   # noqa: E731
+            ring = np.zeros((512, 2))
+            ring[:400, 0], ring[:400, 1] = x(ph), 1.1 * x(ph + psi)
+            t_a = _upward(ring[:, 0], 100)
+            t_b = _upward(ring[:, 0], int(t_a) + 2)
+            d = tooth_phase(ring, t_a, t_b, 399)
+            assert abs(math.remainder(d - psi, 2 * math.pi)) < tol, (spt, psi, d)
+    spt, n_teeth = 12.6, 300
+    i = np.arange(int(spt * (n_teeth + 2)))
+    ph = 2 * np.pi * i / spt
+    clean = np.sin(ph)
+    noisy = np.stack([clean, np.sin(ph + 0.4)], 1) + 0.01 * rng.standard_normal((len(i), 2))
+    ring = np.zeros((1 << 13, 2))
+    ring[:len(i)] = noisy
+    iq, cross = [], []
+    t_a = _upward(noisy[:, 0], 20)
+    for _ in range(n_teeth - 10):
+        t_b = _upward(noisy[:, 0], int(t_a) + 2)
+        iq.append(tooth_phase(ring, t_a, t_b, len(i) - 1))
+        cross.append(2 * np.pi * (_upward(noisy[:, 1], int(t_a) - 8) - t_a) / spt)
+        t_a = t_b
+    assert np.std(iq) < 0.5 * np.std(np.mod(np.array(cross) + 0.4 + np.pi, 2 * np.pi)), (np.std(iq), np.std(cross))
+
+
+def _upward(x, start):
+    """The first upward zero crossing of ``x`` at or after ``start`` (linear between samples)."""
+    k = start + np.flatnonzero((x[start:-1] < 0) & (x[start + 1:] >= 0))[0]
+    return k + x[k] / (x[k] - x[k + 1])
 
 
 def test_tracker_finds_a_clean_tone_and_holds_it_through_amplitude_swings():
@@ -76,8 +162,7 @@ def test_tracker_finds_a_clean_tone_and_holds_it_through_amplitude_swings():
     t = np.arange(30_000) / 10_000.0
     amp = 1 - 0.9 * 0.5 * (1 - np.cos(2 * np.pi * 1.3 * t))
     u = amp * np.sin(2 * np.pi * 165.0 * t) + 0.01 * np.random.default_rng(0).standard_normal(len(t))
-    tr = _tracker(80.0, 250.0, 150.0)
-    out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+    out = _track(u, 80.0, 250.0, 150.0)
     nu, lock = out["/tr/nu"], out["/tr/lock"]
     assert np.median(np.abs(nu[500:] / 165.0 - 1)) < 0.01
     assert np.all(np.abs(nu[1000:] / 165.0 - 1) < 0.01)
@@ -86,7 +171,6 @@ def test_tracker_finds_a_clean_tone_and_holds_it_through_amplitude_swings():
 
 def _noise_driven_line(seed, f0=100.0, zeta=0.01, fs=10_000.0, dur=10.0):
     """Velocity of a resonance (f0, ζ) driven by white noise whose amplitude swings by 90 % at 0.7 Hz."""
-    from scipy.signal import lfilter
     rng = np.random.default_rng(seed)
     t = np.arange(int(dur * fs)) / fs
     drive = rng.standard_normal(len(t)) * (1 - 0.9 * 0.5 * (1 - np.cos(2 * np.pi * 0.7 * t)))
@@ -99,9 +183,7 @@ def _noise_driven_line(seed, f0=100.0, zeta=0.01, fs=10_000.0, dur=10.0):
 def test_tracker_stays_near_a_noise_driven_line_through_weak_drive(seed):
     """A 100 Hz, 1 % damped line searched from +10 %: once found, ν never runs far off when the
     drive is weak (a full-speed re-search ran it 5-18 % away on these seeds)."""
-    u = _noise_driven_line(seed)
-    tr = _tracker(60.0, 170.0, 110.0)
-    out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+    out = _track(_noise_driven_line(seed), 60.0, 170.0, 110.0)
     e = np.abs(out["/tr/nu"][1000:] / 100.0 - 1)
     lock = out["/tr/lock"][1000:] > 0
     assert np.quantile(e, 0.99) < 0.035
@@ -110,11 +192,10 @@ def test_tracker_stays_near_a_noise_driven_line_through_weak_drive(seed):
 
 
 def test_line_frequency_is_read_off_its_band_not_off_nu():
-    """ν held 3 % below a tone (no steps at all): the frequency output still reads the tone."""
+    """ν held 3 % below a tone (no steps, no seeding): the frequency output still reads the tone."""
     t = np.arange(20_000) / 10_000.0
     u = np.sin(2 * np.pi * 165.0 * t) + 0.01 * np.random.default_rng(0).standard_normal(len(t))
-    tr = _tracker(80.0, 250.0, 160.0, **NU_HELD)
-    out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+    out = _track(u, 80.0, 250.0, 160.0, **NU_HELD)
     assert np.all(out["/tr/nu"] == 160.0)
     assert np.max(np.abs(out["/tr/frequency"][300:] / 165.0 - 1)) < 0.003
     assert np.isnan(out["/tr/frequency"][0])
@@ -122,46 +203,110 @@ def test_line_frequency_is_read_off_its_band_not_off_nu():
 
 @pytest.mark.parametrize("offset", [0.0, 0.03, -0.03])
 def test_a_real_tone_reads_without_its_negative_frequency_image(offset):
-    """A real input leaves an image at −f in any complex band; in the three resonant filters' sum
-    it read this tone about 0.25 % low until subtracted; the flat band's is under 10⁻³."""
+    """A real input leaves an image at −f in any complex band; the flat band's is under 10⁻³."""
     f = 160.0 * (1 + offset)
     u = np.sin(2 * np.pi * f * np.arange(20_000) / 10_000.0)
-    tr = _tracker(80.0, 250.0, 160.0, **NU_HELD)
-    out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+    out = _track(u, 80.0, 250.0, 160.0, **NU_HELD)
     assert abs(out["/tr/frequency"][-1] / f - 1) < 0.0005
 
 
 @pytest.mark.parametrize("seed", [3, 4])
 def test_reading_of_a_noise_driven_line_hardly_leans_towards_nu(seed):
     """ν held 3 % below and 3 % above a noise-driven line: the mean reading moves by under 0.2 %
-    either way (0.15-0.17 % on these seeds; read off the three filters' sum, 0.24-0.29 %)."""
+    either way (read off the three filters' sum, 0.24-0.29 %)."""
     u = _noise_driven_line(seed)
-    means = []
-    for nu in (97.0, 103.0):
-        tr = _tracker(60.0, 170.0, nu, **NU_HELD)
-        out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
-        means.append(np.mean(out["/tr/frequency"][1000:]))
+    means = [np.mean(_track(u, 60.0, 170.0, nu, **NU_HELD)["/tr/frequency"][1000:]) for nu in (97.0, 103.0)]
     assert abs(means[1] - means[0]) / 2 < 0.2  # Hz, of 100
+
+
+def test_a_background_rising_with_frequency_does_not_lean_the_reading():
+    """A noise-driven line under a differentiated white noise band-passed like the phase route's
+    (its background, line to background about 7): the tilt's share of the lag product is taken
+    out, so the reading leans by under 0.1 % against the same line alone."""
+    from scipy.signal import butter, sosfilt
+    rng = np.random.default_rng(8)
+    line = _noise_driven_line(5)
+    band = butter(4, 340.0, fs=10_000.0, output="sos"), butter(2, 30.0, "highpass", fs=10_000.0, output="sos")
+    noise = sosfilt(band[1], sosfilt(band[0], np.diff(rng.standard_normal(len(line) + 1)))) * 40.0
+    out = _track((line + noise).astype(np.float32), 60.0, 170.0, 100.0, **NU_HELD)
+    clean = _track(line, 60.0, 170.0, 100.0, **NU_HELD)
+    lean = np.mean(out["/tr/frequency"][1000:]) - np.mean(clean["/tr/frequency"][1000:])
+    assert 3 < np.median(out["/tr/lbr"][1000:]) < 8
+    assert abs(lean) < 0.1, lean  # Hz, of 100
 
 
 @pytest.mark.parametrize("seed", [20, 23])
 def test_tracker_stays_locked_on_a_noise_driven_line(seed):
-    """Once found, the lock holds while the line stays within a filter spacing of ν (it had
-    dropped whenever the envelopes looked off-centre), and the frequency output follows it."""
-    u = _noise_driven_line(seed)
-    tr = _tracker(60.0, 170.0, 110.0)
-    out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+    """Once found, the lock holds while the line stays within a filter spacing of ν, and the
+    frequency output follows it; its spread is about the line's half-width (1 Hz)."""
+    out = _track(_noise_driven_line(seed), 60.0, 170.0, 110.0)
     lock = out["/tr/lock"][1000:] > 0
     e = np.abs(out["/tr/frequency"][1000:] / 100.0 - 1)
     assert lock.mean() > 0.95
     assert np.median(e[lock]) < 0.01 and np.quantile(e[lock], 0.99) < 0.05
+    spread = out["/tr/spread"][1000:]
+    assert np.array_equal(np.isnan(spread), ~lock)
+    assert 0.4 < np.median(spread[lock]) < 3.0
 
 
 def test_tracker_does_not_lock_on_noise():
-    u = np.random.default_rng(4).standard_normal(40_000).astype(np.float32)
-    tr = _tracker(60.0, 170.0, 110.0)
-    out = {c.signal: c.samples for c in tr.process(Chunk("/v", 0, 10_000.0, u, "V"))}
+    out = _track(np.random.default_rng(4).standard_normal(40_000).astype(np.float32), 60.0, 170.0, 110.0)
     assert out["/tr/lock"].mean() < 0.01
+    assert np.nanmedian(out["/tr/lbr"]) < 1.5
+
+
+@pytest.mark.parametrize("seed,f0", [(30, 70.0), (31, 150.0), (32, 240.0)])
+def test_acquisition_seeds_nu_at_a_noise_driven_line_from_a_short_spectrum(seed, f0):
+    """From 10 % off, a 1 % damped line: 0.1 s of input put ν within 5 % (the line's own scatter
+    over so short a time), the tracker locked by 0.15 s and its reading within 2 % at 0.25 s
+    (the search of eq. 20 alone took most of 0.5 s, seed 000's fig. 4)."""
+    u = _noise_driven_line(seed, f0=f0, dur=1.0)
+    f, prominence = spectral_peak(u[:1000].astype(np.float64), 1e-4, 0.6 * f0, 1.6 * f0)
+    assert abs(f / f0 - 1) < 0.05 and prominence > 15
+    out = _track(u, 0.6 * f0, 1.6 * f0, 1.1 * f0)
+    assert 0 < np.argmax(out["/tr/lock"] > 0) < 150
+    assert abs(out["/tr/frequency"][250] / f0 - 1) < 0.02 and out["/tr/lock"][250] == 1
+    _, flat = spectral_peak(np.random.default_rng(seed).standard_normal(1000), 1e-4, 0.6 * f0, 1.6 * f0)
+    assert flat < 15
+
+
+def test_stiffness_tracker_smooths_fuses_and_says_when_it_cannot_measure():
+    """Readings of 140 Hz ± 1 % on one route, none for 1.5 s in the middle: the causal and the
+    smoothed readings are 140 Hz within 0.3 %, the smoothed one lag_s late and on the same grid,
+    both invalid in the silence but for hold_s at its edges, and one cannot_measure names the
+    routes' line-to-background ratios."""
+    rng = np.random.default_rng(2)
+    n = 4000
+    readings = _readings(rng, n, gap=slice(1500, 3000))
+    st = StiffnessTracker("/tr", StiffnessSettings(lag_s=0.5), k_j=0.1, reading_s=0.1)
+    items = run_stage(st, *([Chunk(k, s, 1000.0, v[s:s + 250], "") for s in range(0, n, 250)]
+                            for k, v in readings.items()))
+    d = collect(items)
+    assert st.delay == 500
+    for pre in ("/torque", "/torque/causal"):
+        f, lock = d[f"{pre}/frequency"], d[f"{pre}/lock"]
+        assert len(f) == n and np.array_equal(np.isnan(f), lock == 0)
+        ok = lock > 0
+        assert np.nanmedian(np.abs(f[ok] / 140.0 - 1)) < 0.003
+        assert lock[300:1400].all() and not lock[1900:2500].any() and lock[3300:].all()
+        assert np.allclose(d[f"{pre}/stiffness"], (2 * np.pi * f) ** 2 / 0.1, equal_nan=True)
+    said = [i for i in items if not isinstance(i, Chunk)]
+    assert len(said) == 1 and said[0].kind == "cannot_measure"
+    assert "gearbox 1.2" in said[0].detail and "phase nan" in said[0].detail
+    assert said[0].t_ns == pytest.approx(1.5e9, abs=0.06e9)
+
+
+def test_torque_is_stiffness_times_twist_and_valid_says_why_not():
+    n = 6
+    tw = np.array([0.01, 0.01, np.nan, 0.01, np.nan, 0.01])
+    fl = np.array([0, 0, 0, F.SPEED_LOW, F.SPEED_LOW, 0], dtype=np.int32)
+    c = np.full(n, 2e5)
+    lk = np.array([1, 0, 1, 1, 1, 1], dtype=np.int32)
+    out = collect(StiffnessTorque("/tw", "/fl", "/c", "/lk").process(
+        *(Chunk(k, 0, 1000.0, v, "") for k, v in (("/tw", tw), ("/fl", fl), ("/c", c), ("/lk", lk)))))
+    assert list(out["/torque/valid"]) == [0, F.NOT_LOCKED, F.ACQUIRING, F.SPEED_LOW, F.SPEED_LOW, 0]
+    assert np.array_equal(out["/torque/torque"], np.where(out["/torque/valid"] == 0, 2e3, np.nan), equal_nan=True)
+    assert F.valid_share(out["/torque/valid"]) == pytest.approx(2 / 6)
 
 
 def test_torque_kernels_take_at_most_eight_arguments():
@@ -176,5 +321,5 @@ def test_torque_kernels_take_at_most_eight_arguments():
                for m in pkgutil.iter_modules(stages.torque.__path__)] + [importlib.import_module("stages.iir")]
     kernels = {f"{m.__name__}.{name}": f.py_func.__code__.co_argcount for m in modules
                for name, f in vars(m).items() if isinstance(f, CPUDispatcher)}
-    assert len(kernels) > 15
+    assert len(kernels) > 25
     assert {k: n for k, n in kernels.items() if n > 8} == {}

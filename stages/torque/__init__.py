@@ -5,7 +5,7 @@ from pipeline.rig import TorqueRig
 from pipeline.settings import SettingsError
 
 from .model import rig_inertia_factor
-from .settings import PhaseSettings, SeparateSettings, TorqueOutput, TrackerSettings
+from .settings import PhaseSettings, SeparateSettings, StiffnessSettings, TorqueOutput, TrackerSettings
 
 
 def _build(section):
@@ -29,7 +29,7 @@ def _check(section: TorqueRig) -> None:
 CHAIN = ChainSpec(
     name="torque", table="torque",
     settings={"": (TorqueRig, TorqueOutput, SeparateSettings, PhaseSettings),
-              "tracker": (TrackerSettings,)},
+              "tracker": (TrackerSettings,), "stiffness": (StiffnessSettings,)},
     build=_build,
     inputs=lambda r: [("torque.tach_gearbox", r.tach_gearbox), ("torque.tach_turbine", r.tach_turbine)],
     analog=lambda r: [r.tach_gearbox, r.tach_turbine],

@@ -117,7 +117,8 @@ def separate_kernel(x, start, settings, state):
     return car, vib
 
 
-def _sos(order, f, kind, fs):
+def band_sos(order, f, kind, fs):
+    """A Butterworth filter's normalised SOS rows (b0 b1 b2 1 a1 a2)."""
     s = signal.butter(order, f, kind, fs=fs, output="sos")
     return np.ascontiguousarray(s / s[:, 3:4])
 
@@ -146,9 +147,9 @@ class Separate(Stage):
         # the kernel's settings and state as the one-element arrays of their records: numba types an array argument fast, a record slowly
         self.cfg = settings_record(
             SEPARATE_SETTINGS, decim=decim,
-            carrier_hp=_sos(CARRIER_HP_ORDER, self.f_hp, "highpass", fs)[0],
-            vibration_lp=_sos(VIBRATION_LP_ORDER, self.band[1], "lowpass", fs),
-            vibration_hp=_sos(VIBRATION_HP_ORDER, self.band[0], "highpass", fs / decim)[0],
+            carrier_hp=band_sos(CARRIER_HP_ORDER, self.f_hp, "highpass", fs)[0],
+            vibration_lp=band_sos(VIBRATION_LP_ORDER, self.band[1], "lowpass", fs),
+            vibration_hp=band_sos(VIBRATION_HP_ORDER, self.band[0], "highpass", fs / decim)[0],
             carrier_settle=int(np.ceil(CARRIER_SETTLE_TAUS * fs / (2 * np.pi * self.f_hp))),
             vibration_settle=int(np.ceil(VIBRATION_SETTLE_TAUS * fs / (2 * np.pi * self.band[0])))).base
         self._reset()

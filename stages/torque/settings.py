@@ -15,6 +15,9 @@ class TorqueOutput:
 
     output_rate_hz: float = key(1000.0, "rate of every torque output; must divide the sensor rate",
                                 "Hz", ge=1.0, le=1e6)
+    reading: str = key("smoothed", "what /torque/* carries: the smoothed reading (lag_s late; the "
+                       "causal one under /torque/causal/*) or the causal one alone",
+                       choices=("smoothed", "causal"))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -35,6 +38,10 @@ class PhaseSettings:
                                "rpm", gt=0.0, le=1e6)
     carrier_min_v: float = key(0.05, "below this carrier amplitude a sensor is flagged NO_CARRIER",
                                "V", gt=0.0, le=1e4)
+    twist_band_hz: float | None = key(None, "cut-off of the smoothed twist's zero-phase low-pass", "Hz",
+                                      gt=0.0, le=1e6, default_doc="f_max_hz of [torque.tracker]")
+    pattern_revolutions: float = key(100.0, "memory of the learnt tooth-pitch pattern", "revolutions",
+                                     ge=8.0, le=1e6)
     tooth_errors_gearbox_rad: tuple[float, ...] | None = key(
         None, "per-tooth phase errors of the gearbox wheel (written by calibrate torque)", "rad",
         ge=-math.pi, le=math.pi, default_doc="none: no /torque/twist_tooth")
@@ -47,6 +54,22 @@ class PhaseSettings:
             missing = "tooth_errors_turbine_rad" if self.tooth_errors_turbine_rad is None else \
                 "tooth_errors_gearbox_rad"
             raise SettingsError(missing, "missing: the tooth tables come in pairs")
+
+
+@dataclass(frozen=True, kw_only=True)
+class StiffnessSettings:
+    """Stiffness tracked as a slow quantity (eq. 22): a Kalman filter and its fixed-lag smoother."""
+
+    rate_per_sqrt_s: float = key(0.004, "random-walk rate of the stiffness: the standard deviation of "
+                                 "its relative change over 1 s", "1/√s", gt=0.0, le=10.0)
+    drift_per_s_sqrt_s: float = key(0.01, "random-walk rate of the stiffness's drift (its relative "
+                                    "change per second); 0: none, a pure random walk", "1/(s·√s)",
+                                    ge=0.0, le=100.0)
+    measure_s: float = key(0.05, "interval of the line readings the filter takes", "s", ge=1e-3, le=10.0)
+    lag_s: float = key(1.0, "delay of the smoothed reading: the readings it looks ahead", "s",
+                       ge=0.0, le=100.0)
+    hold_s: float = key(0.25, "a reading keeps the estimate valid this long (the smoother: either way)",
+                        "s", ge=0.0, le=100.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,6 +94,8 @@ class TrackerSettings:
                              gt=0.0, le=1.0)
     frequency_s: float = key(0.1, "memory of the line-frequency reading", "s", ge=1e-3, le=100.0)
     band_rel: float = key(0.2, "half-width of the reading band, fraction of ν", ge=0.01, le=1.0)
+    acquire_s: float = key(0.1, "window of the spectrum that seeds ν after a restart (0: no seeding, "
+                           "by the spectrum or by the reading band)", "s", ge=0.0, le=10.0)
 
     def check(self) -> None:
         if self.f_min_hz >= self.f_max_hz:
