@@ -28,11 +28,12 @@ from stages.torque.chain import build
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "recordings" / "scenarios"
 FAMILIES = ("emf", "phase", "low")
-#: per family: the tuning seeds (looked at while choosing) and the held-out ones (tests only);
+#: per family: the tuning seeds (looked at while choosing; the second range was the first
+#: held-out set, looked at and moved here) and the held-out ones (tests only);
 #: recordings/scenarios/README.md lists the same
-SEEDS = {"emf": (range(3000, 3060), range(5000, 5040)),
-         "phase": (range(3100, 3160), range(5100, 5140)),
-         "low": (range(3200, 3260), range(5200, 5240))}
+SEEDS = {"emf": ([*range(3000, 3060), *range(5000, 5040)], range(5300, 5340)),
+         "phase": ([*range(3100, 3160), *range(5100, 5140)], range(5400, 5440)),
+         "low": ([*range(3200, 3260), *range(5200, 5240)], range(5500, 5540))}
 OUT_RATE = 1000.0
 AFTER_S, TWIST_AFTER_S, ACQUIRE_S = 0.5, 0.3, 0.3   # scored from; the acquisition instant
 ACQUIRED_WITHIN = 0.02                             # |frequency error| at ACQUIRE_S
@@ -125,6 +126,16 @@ def summary(rows: np.ndarray) -> dict[str, float]:
     return out
 
 
+def _ranges(seeds) -> str:
+    """``3000-3059, 5000-5039`` for the runs of consecutive seeds."""
+    runs, start = [], seeds[0]
+    for a, b in zip(seeds, seeds[1:] + [None]):
+        if b != a + 1:
+            runs.append(f"{start}-{a}")
+            start = b
+    return ", ".join(runs)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.torque_families", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -140,7 +151,7 @@ def main(argv=None) -> int:
     for name in a.family:
         seeds = list(SEEDS[name][0 if a.set == "tuning" else 1])[:a.count]
         m = summary(family_rows(name, seeds, a.plain))
-        print(f"| {name} | {seeds[0]}-{seeds[-1]} | {pct(m['frequency'])} | {100 * m['lean']:+.3f} % "
+        print(f"| {name} | {_ranges(seeds)} | {pct(m['frequency'])} | {100 * m['lean']:+.3f} % "
               f"| {pct(m['stiffness'])} | {pct(m['torque'])} | {pct(m['twist'])} "
               f"| {100 * m['valid']:.1f} % ({100 * m['valid_min']:.1f} %) | {100 * m['acquired']:.0f} % "
               f"| {pct(m['frequency_causal'])}, {100 * m['lean_causal']:+.3f} %, {pct(m['twist_causal'])} |")

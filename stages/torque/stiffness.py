@@ -126,7 +126,7 @@ def _smoothed(st, cfg, ring, j):
     st.cursor = q
     a = ring[q % n]
     if j < a.t:     # before the oldest epoch kept
-        f = a.s0 + a.s1 * (j - a.t) * cfg.out_dt
+        f = a.s0        # its level: no slope extrapolated backwards
     elif q + 1 < count:
         b = ring[(q + 1) % n]
         f = a.s0 + (b.s0 - a.s0) * (j - a.t) / (b.t - a.t)
