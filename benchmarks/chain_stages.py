@@ -13,6 +13,7 @@ from pathlib import Path
 
 from pipeline import Pipeline
 from pipeline.chains import build_stages
+from pipeline.graph import Aligner
 from pipeline.mcap_source import McapSource
 from pipeline.replay import recording_rig
 
@@ -31,11 +32,15 @@ def stage_inputs(recording: Path, end_s: float | None = None):
 
 
 def batches(stage, seen):
+    """The aligned input chunks ``stage`` got in the replay: its inputs' chunks through an
+    :class:`~pipeline.graph.Aligner` in time order, as the pipeline feeds a stage of several
+    inputs (their producers may lag one another)."""
     lists = [seen.get(n, []) for n in stage.inputs]
     if len(lists) == 1:
         return [(c,) for c in lists[0]]
-    by_start = [{c.start: c for c in lst if len(c)} for lst in lists]
-    return [tuple(d[s] for d in by_start) for s in sorted(set.intersection(*map(set, by_start)))]
+    aligner = Aligner(stage.inputs)
+    chunks = sorted((c for lst in lists for c in lst if len(c)), key=lambda c: c.stop / c.rate_hz)
+    return [batch for c in chunks for batch in aligner.push(c)]
 
 
 def time_stage(stage, seen, repeat: int = 3) -> tuple[int, float]:

@@ -49,35 +49,64 @@ def _events(seen, signal):
 def test_phase_difference_twist_and_speed(torque):
     stages, seen = torque
     x1, x2, start, kw = P.torque._phase_args(stages["PhaseDifference"], seen)
-    psi, speed, twist = P.torque.phase_difference(x1, x2, start, **kw)
-    ref_twist, ref_speed = _cat(seen, "/torque/twist"), _cat(seen, "/torque/speed")
+    psi, speed, twist, teeth, rate = P.torque.phase_difference(x1, x2, start, **kw)
+    ref_twist, ref_speed = _cat(seen, "/torque/causal/twist"), _cat(seen, "/torque/speed")
     assert len(twist) == len(ref_twist)
     both = np.isfinite(twist) & np.isfinite(ref_twist)
     assert both.sum() > 0.95 * np.isfinite(ref_twist).sum() > 0.9 * len(ref_twist)
     rel = np.abs(twist[both] / ref_twist[both] - 1)
-    assert np.median(rel) < 0.01 and np.percentile(rel, 99) < 0.03
+    assert np.median(rel) < 1e-6 and np.percentile(rel, 99) < 0.01
     assert np.nanmax(np.abs(speed / ref_speed - 1)) < 0.01
     assert np.nanmax(np.abs(psi - _cat(seen, "/torque/phase"))) < 0.05
-    # the same from a later start on the global grid (after a revolution to acquire)
+    ref_teeth, ref_rate = _cat(seen, "/torque/phase/teeth"), _cat(seen, "/torque/phase/vibration")
+    n = len(ref_teeth)
+    assert np.array_equal(np.isnan(teeth[:n]), np.isnan(ref_teeth)) and np.isfinite(ref_teeth).mean() > 0.9
+    assert np.nanmax(np.abs(teeth[:n] / ref_teeth - 1)) < 1e-6
+    assert np.array_equal(np.isnan(rate[:n]), np.isnan(ref_rate))
+    assert np.nanmax(np.abs(rate[:n] - ref_rate)) < 1e-6 * np.nanmax(np.abs(ref_rate))
+    # the same revolution means from a later start on the global grid (after a revolution to
+    # acquire; the learnt pattern has a history of its own)
     cut = 50 * kw["period"]
-    _, _, later = P.torque.phase_difference(x1[cut:], x2[cut:], start + cut, **kw)
-    assert np.allclose(later[10:], twist[60:], rtol=1e-9, atol=0) and np.isfinite(later[10:]).all()
+    later, _, _, _, _ = P.torque.phase_difference(x1[cut:], x2[cut:], start + cut, **kw)
+    assert np.allclose(later[100:], psi[150:], rtol=1e-9, atol=0) and np.isfinite(later[100:]).all()
 
 
-@pytest.mark.parametrize("sensor", ["gearbox", "turbine"])
+@pytest.mark.parametrize("sensor", ["gearbox", "turbine", "phase"])
 def test_frequency_tracker_follows_the_same_line(torque, sensor):
     stages, seen = torque
     stage = stages[f"FrequencyTracker:/torque/{sensor}/vibration"]
-    env, nu, freq, lock = P.torque.frequency_tracker(*P.torque._tracker_args(stage, seen))
+    env, nu, freq, lock, spread, lbr = P.tracker.frequency_tracker(*P.tracker.tracker_args(stage, seen))
     pre = f"/torque/tracker/{sensor}"
-    ref_nu, ref_lock = _cat(seen, f"{pre}/nu"), _cat(seen, f"{pre}/lock")
-    assert len(nu) == len(ref_nu)
-    assert np.max(np.abs(nu / ref_nu - 1)) < 0.002
-    ref_f = _cat(seen, f"{pre}/frequency")
-    assert np.array_equal(np.isnan(freq), np.isnan(ref_f)) and np.isfinite(ref_f).mean() > 0.9
-    assert np.nanmax(np.abs(freq / ref_f - 1)) < 0.002
-    assert np.mean(lock == ref_lock) > 0.99 and ref_lock.mean() > 0.5
-    assert np.allclose(env[1], _cat(seen, f"{pre}/env_mid"), rtol=0.01, atol=1e-6)
+    ref = {k: _cat(seen, f"{pre}/{k}") for k in ("nu", "frequency", "lock", "spread", "lbr", "env_mid")}
+    assert len(nu) == len(ref["nu"])
+    assert np.max(np.abs(nu / ref["nu"] - 1)) < 1e-9
+    for x, k in ((freq, "frequency"), (spread, "spread"), (lbr, "lbr")):
+        assert np.array_equal(np.isnan(x), np.isnan(ref[k])) and np.isfinite(ref[k]).mean() > 0.9, k
+        assert np.nanmax(np.abs(x / ref[k] - 1)) < 1e-9, k
+    assert np.array_equal(lock, ref["lock"]) and ref["lock"].mean() > 0.9
+    assert np.allclose(env[1], ref["env_mid"], rtol=1e-5, atol=1e-9)
+
+
+def test_stiffness_tracker_twist_and_torque(torque):
+    stages, seen = torque
+    readings, start, cfg = P.stiffness._kf_args(stages["StiffnessTracker"], seen)
+    causal, smooth = P.stiffness.stiffness_tracker(readings, start, cfg)
+    for x, topic in ((causal, "/torque/causal/frequency"), (smooth, "/torque/frequency")):
+        ref = _cat(seen, topic)
+        n = len(ref)
+        assert np.array_equal(np.isnan(x[:n]), np.isnan(ref)) and np.isfinite(ref[500:]).all(), topic
+        assert np.nanmax(np.abs(x[:n] / ref - 1)) < 1e-9, topic
+    smoother = stages["TwistSmoother"]
+    from stages.torque.twist import MIN_WEIGHT
+    st = P.common._set_up(smoother, seen)
+    y = P.stiffness.twist_smoother(P.common._joined(smoother, seen), st.taps, int(st.cfg[0].ratio), MIN_WEIGHT)
+    ref = _cat(seen, "/torque/twist")
+    assert np.array_equal(np.isnan(y[:len(ref)]), np.isnan(ref)) and np.isfinite(ref).mean() > 0.9
+    assert np.nanmax(np.abs(y[:len(ref)] / ref - 1)) < 1e-9
+    comb = next(s for s in stages.values() if type(s).__name__ == "StiffnessTorque")
+    tq, valid = P.stiffness.torque_valid(*(P.common._joined(comb, seen, k) for k in range(4)))
+    assert np.array_equal(valid, _cat(seen, comb.outputs[1])[:len(valid)])
+    assert np.array_equal(tq, _cat(seen, comb.outputs[0])[:len(tq)], equal_nan=True)
 
 
 def test_passage_detector_finds_the_same_passages(clearance):

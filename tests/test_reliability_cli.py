@@ -271,7 +271,9 @@ def test_sigkill_of_a_real_torque_replay(tmp_path):
 
     src, part = load(tmp_path / "res.mcap")
     _, full = load(tmp_path / "full.mcap")
-    assert {d.kind for d in src.diagnostics} <= {"unfinished", "truncated"}
+    # the smoothed torque reading lags its causal one by [torque.stiffness] lag_s: killed, its
+    # topics end that much earlier ("ended_early")
+    assert {d.kind for d in src.diagnostics} <= {"unfinished", "truncated", "ended_early"}
     twist = part["/torque/twist"]
     on_disk = len(twist) / src.channels["/torque/twist"].rate_hz
     print(f"real torque replay killed at >= {done:.2f} s processed: {on_disk:.2f} s of /torque/twist on disk")

@@ -11,8 +11,10 @@ The stage parameters are read from a copy of the stage (set up outside the timed
 
 from __future__ import annotations
 
-from . import clearance, torque
+from . import clearance, stiffness, torque, tracker
 
 REFERENCES = {"Separate": torque.separate, "PhaseDifference": torque.phase,
-              "FrequencyTracker": torque.tracker, "PassageDetector": clearance.detector,
+              "FrequencyTracker": tracker.tracker, "StiffnessTracker": stiffness.kalman,
+              "TwistSmoother": stiffness.twist, "StiffnessTorque": stiffness.torque,
+              "PassageDetector": clearance.detector,
               "BladeNumbering": clearance.numbering, "ClearanceEstimator": clearance.estimator}
