@@ -63,7 +63,7 @@ def run() -> list[Row]:
             ref = plain.REFERENCES.get(type(st).__name__)
             if ref is not None:
                 rows.append(Row("stage", label, "numpy/scipy", *ref(st, seen), rate))
-            if key in slow:
+            if key in slow and slow[key][0]:  # (a stage whose outputs lag more than the stretch: none)
                 n_s, t_s = slow[key]
                 rows.append(Row("stage", label, "pure Python", n_s, t_s, n_s / PURE_PYTHON_S))
     return rows

@@ -1,8 +1,9 @@
 """Seed 000's fig. 4 again: the search from a 10 % offset and the tracking of a change at 1 s.
 
 ``python -m benchmarks.fig4 [RECORDING] [--out PNG]`` replays the torque chain over the demo
-recording and plots the trackers' ν (both sensors), the fused frequency and the truth, with the
-three envelopes and the lock indicator below.
+recording and plots the trackers' ν (both sensors and the phase route), the causal reading
+(``/torque/causal/frequency``, what ``--follow`` shows), the smoothed replay reading
+(``/torque/frequency``) and the truth, with the three envelopes and the lock indicator below.
 """
 
 from __future__ import annotations
@@ -48,9 +49,10 @@ def make_fig4(recording: Path = DEMO, out: Path = OUT) -> dict[str, np.ndarray]:
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True,
                                   gridspec_kw={"height_ratios": [3, 2]})
     ax.plot(tt, d["/truth/frequency"], "k", lw=2, label="truth ω̃/2π")
-    for name, style in (("gearbox", "C0"), ("turbine", "C1")):
-        ax.plot(t, d[f"/torque/tracker/{name}/nu"], style, lw=0.8, label=f"ν, {name} sensor")
-    ax.plot(t, d["/torque/frequency"], "C3", lw=1.5, label="/torque/frequency (locked, fused)")
+    for name, style in (("gearbox", "C0"), ("turbine", "C1"), ("phase", "C4")):
+        ax.plot(t, d[f"/torque/tracker/{name}/nu"], style, lw=0.8, label=f"ν, {name} route")
+    ax.plot(t, d["/torque/causal/frequency"], "C2", lw=1.2, label="/torque/causal/frequency (filter)")
+    ax.plot(t, d["/torque/frequency"], "C3", lw=1.5, label="/torque/frequency (smoothed, replay)")
     ax.set_ylabel("Hz")
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title("Search from a 10 % offset and tracking of a 4 % stiffness fall (seed 000, fig. 4)")

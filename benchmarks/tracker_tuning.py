@@ -6,8 +6,9 @@ Each set is 90 simulated benches drawn at random within DESIGN.md's magnitudes (
 validation: seeds 900-959 and 1000-1029 alike, used only to check a choice made on the tuning
 set), none of them a test bench; each 2.2 s with a ±10 % start, stiffness −4 % over 1.0-1.6 s
 and torque +12 % over 1.2-1.6 s. Both sensors' vibration components (cached in DIR) go through the FrequencyTracker
-and are fused as in the chain; per set the mean of the test criteria is printed (docs/torque.md,
-"Tuning set"). Tracker keys from the command line (``gain=0.02``) override the defaults.
+and the stiffness tracker's smoothed reading (the additive-EMF routes alone); per set the mean of
+the test criteria is printed (docs/torque.md, "Tuning set"). Tracker keys from the command line
+(``gain=0.02``) override the defaults.
 """
 
 from __future__ import annotations
@@ -26,10 +27,10 @@ from pipeline.graph import collect
 from pipeline.mcap_source import McapSource
 from pipeline.settings import parse_table
 from pipeline.sim.torque import scenario_from_dict, simulate
-from stages.torque.combine import StiffnessTorque
-from stages.torque.model import amplitude_ratio, inertia_factor, stiffness
+from stages.torque.model import inertia_factor, stiffness
 from stages.torque.separate import Separate
-from stages.torque.settings import SeparateSettings, TrackerSettings
+from stages.torque.settings import SeparateSettings, StiffnessSettings, TrackerSettings
+from stages.torque.stiffness import StiffnessTracker
 from stages.torque.tracker import FrequencyTracker
 
 # per set and part: first seed, count, mode frequency range (Hz), damping range, first random draw
@@ -90,22 +91,18 @@ def load(path: Path) -> tuple:
 
 
 def score(b: dict, vib: dict, truth: np.ndarray, **tracker) -> tuple:
-    """Fused frequency of both trackers: medians |e| after 0.5 s and in the ramp, stiffness, valid."""
+    """Both trackers fused by the stiffness tracker (the phase route left out): medians |e| of
+    its smoothed frequency after 0.5 s and in the ramp, stiffness, valid share, signed mean."""
     table = dict(tracker, **{k: b[k] for k in ("f_min_hz", "f_max_hz", "f_init_hz")})
     settings, = parse_table(table, "torque.tracker", (TrackerSettings,))  # keys checked as in a rig
-    outs = []
+    streams = {}
     for name, v in vib.items():
-        tr = FrequencyTracker("v", name, settings, output_rate_hz=1e3)
-        out = {}
-        for c in run_stage(tr, [v]):
-            out.setdefault(c.signal, []).append(c)
-        outs += [Chunk(k, 0, 1e3, np.concatenate([c.samples for c in out[f"{name}/{k}"]]), "")
-                 for k in ("frequency", "lock")]
-    n = len(outs[0])
-    ratio = amplitude_ratio(b["inertia_turbine"], b["inertia_propellers"], b["gear_ratios"])
-    fuse = StiffnessTorque("tw", "fl", "fg", "lg", "ft", "lt", k_j=1.0, amplitude_ratio=ratio)
-    fused = fuse.process(Chunk("tw", 0, 1e3, np.ones(n), ""),
-                         Chunk("fl", 0, 1e3, np.zeros(n, dtype=np.int32), ""), *outs)[0].samples
+        tr = FrequencyTracker("v", f"/tr/{name}", settings, output_rate_hz=1e3)
+        streams.update(collect(run_stage(tr, [v])))
+    n = len(streams["/tr/gearbox/frequency"])
+    kf = StiffnessTracker("/tr", StiffnessSettings(), k_j=1.0, reading_s=settings.frequency_s)
+    inputs = [[Chunk(k, 0, 1e3, streams.get(k, np.full(n, np.nan)), "")] for k in kf.inputs]
+    fused = collect(run_stage(kf, *inputs))["/torque/frequency"]
     n = min(n, len(truth))
     e = fused[:n] / truth[:n] - 1
     with warnings.catch_warnings():  # a bench may have no valid sample in its ramp: NaN, said so

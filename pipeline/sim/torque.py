@@ -21,7 +21,7 @@ from pipeline.chunk import Chunk
 from pipeline.errors import UserError
 from pipeline.mcap_sink import McapSink
 from pipeline.rig import dump_rig
-from stages.torque.model import inertia_factor, stiffness  # the forward forms (eq. 22)
+from stages.torque.model import amplitude_ratio, inertia_factor, stiffness  # the forward forms (eq. 9, 22)
 
 from .torque_families import is_family, realise
 from .torque_physics import _derivs, first_order_lowpass, integrate, sensor_signal
@@ -179,7 +179,7 @@ def simulate(s: TorqueScenario, out: str | Path) -> None:
     fs, n_total = s.sample_rate_hz, int(round(s.duration_s * s.sample_rate_hz))
     (jb1, jb2), (i1, i2) = s.inertia_propellers, s.gear_ratios
     c0, k_j, jt = s.stiffness0, s.k_j, s.inertia_turbine
-    js = jt * (i1 * i1 / jb1 + i2 * i2 / jb2)  # eq. 9: x̃1 = −js·x̃2
+    js = amplitude_ratio(jt, s.inertia_propellers, s.gear_ratios)  # eq. 9: x̃1 = −js·x̃2
     w0 = s.speed_rpm * 2 * math.pi / 60.0
     wb0 = w0 / (i1 + i2)
     q1, q2 = i1 * s.design_torque_nm / wb0 ** 2, i2 * s.design_torque_nm / wb0 ** 2

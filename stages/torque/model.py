@@ -35,7 +35,3 @@ def rig_inertia_factor(rig) -> float:
     """k_J of a ``[torque]`` section."""
     return inertia_factor(rig.inertia_turbine, rig.inertia_propellers, rig.gear_ratios)
 
-
-def rig_amplitude_ratio(rig) -> float:
-    """x̃1/x̃2 of a ``[torque]`` section."""
-    return amplitude_ratio(rig.inertia_turbine, rig.inertia_propellers, rig.gear_ratios)

@@ -102,8 +102,8 @@ def add_window(ts, rings, w, fine, teeth, weight_min):
 @njit(cache=True, error_model="numpy")
 def clear_pattern(ts, rings):
     """A new acquisition: the tooth indices start afresh, and so does the pattern."""
-    rings.pattern[:] = 0.0
-    rings.pattern_n[:] = 0
+    rings["pattern"][:] = 0.0
+    rings["pattern_n"][:] = 0
     ts.fine_sum = ts.pattern_sum = 0.0
     ts.ready_slots = 0
 
