@@ -133,3 +133,48 @@ def test_damping_ratio_is_the_modal_damping():
     beta = shaft_damping(s, q1, q2, wb0)
     assert modal_damping(s, beta, q1, q2, wb0) == pytest.approx(s.damping_ratio, rel=0.02)
     assert 0 < modal_damping(s, 0.0, q1, q2, wb0) < s.damping_ratio
+
+
+FAMILIES = {name: REPO / "recordings" / "scenarios" / f"torque_family_{name}.toml" for name in ("emf", "phase", "low")}
+
+
+@pytest.mark.parametrize("name", sorted(FAMILIES))
+def test_family_draws_stay_within_design_magnitudes(name):
+    """Every realisation of a family is a bench DESIGN.md allows: 30-60 teeth, 6-15 krpm, a
+    carrier of 3-15 kHz with five samples a tooth, a mode of 50-300 Hz inside the search range,
+    a ±10 % start, 0.5-1.5° of twist; the draws are reproducible and differ between seeds."""
+    from pipeline.sim.torque import family_scenario
+    seen = set()
+    for seed in range(0, 400, 7):
+        s = family_scenario(FAMILIES[name], seed)
+        assert s == family_scenario(FAMILIES[name], seed)
+        tooth = s.teeth * s.speed_rpm / 60
+        assert 30 <= s.teeth <= 60 and 6000 <= s.speed_rpm <= 15000
+        assert 3000 <= tooth <= 15000 and tooth <= s.sample_rate_hz / 5
+        assert 50 <= s.natural_frequency_hz <= 300 and s.f_min_hz < s.natural_frequency_hz < s.f_max_hz
+        assert abs(s.f_init_hz / s.natural_frequency_hz - 1) == pytest.approx(0.1)
+        twist = math.degrees(s.design_torque_nm / s.stiffness0)
+        assert 0.5 <= twist <= 1.5
+        assert (s.vibration_v_per_rad_s == 0) == (name == "phase")
+        seen.add(round(s.natural_frequency_hz, 6))
+    assert len(seen) > 50
+
+
+def test_phase_only_sensors_carry_the_mode_in_the_carrier_alone(tmp_path):
+    """With no additive EMF the sensors' low band holds no torsional line, while the twist does:
+    the vibration reaches them only as the carrier's phase and speed-proportional amplitude."""
+    from pipeline.sim.torque import family_scenario
+    s = family_scenario(FAMILIES["phase"], 7)
+    simulate(scenario_from_dict(dict(vars(s), duration_s=1.0)), tmp_path / "p.mcap")
+    d = collect(McapSource(tmp_path / "p.mcap"))
+    fs, f0 = s.sample_rate_hz, s.natural_frequency_hz
+
+    def prominence(x, rate):
+        f, p = signal.welch(x, fs=rate, nperseg=len(x) // 4)
+        near = np.abs(f - f0) < 0.05 * f0
+        band = (f > 0.5 * f0) & (f < 2 * f0)
+        return p[near].max() / np.median(p[band])
+
+    low = signal.sosfiltfilt(signal.butter(6, 2 * s.f_max_hz, fs=fs, output="sos"), d["/tach1/raw"].astype(float))
+    assert prominence(low[::10], fs / 10) < 5
+    assert prominence(d["/truth/twist"] - d["/truth/twist"].mean(), s.truth_rate_hz) > 100
