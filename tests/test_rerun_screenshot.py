@@ -25,10 +25,15 @@ DEMO = Path(__file__).parent.parent / "recordings" / "torque_demo.mcap"
 SPEED_BLUE, TORQUE_RED = (31, 119, 180), (214, 39, 40)
 
 
-def pixels_near(png: bytes, rgb, tol: int = 14) -> int:
+def pixels_near(png: bytes, rgb, tol_deg: float = 8.0, min_saturation: int = 60) -> int:
+    """Pixels of ``rgb``'s hue (within ``tol_deg``), saturated: a line under the translucent grey
+    truth keeps its hue but not its exact colour, so the hue is what says it is drawn."""
     from PIL import Image
-    a = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
-    return int((np.abs(a - np.array(rgb)).max(axis=2) <= tol).sum())
+    hsv = np.asarray(Image.open(io.BytesIO(png)).convert("RGB").convert("HSV")).astype(int)
+    hue = int(np.asarray(Image.new("RGB", (1, 1), tuple(rgb)).convert("HSV"))[0, 0, 0])
+    d = np.abs(hsv[..., 0] - hue)
+    d = np.minimum(d, 256 - d)
+    return int(((d <= tol_deg * 256 / 360) & (hsv[..., 1] >= min_saturation) & (hsv[..., 2] >= 60)).sum())
 
 
 @pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="no /usr/bin/chromium")
