@@ -15,7 +15,7 @@ from scipy.optimize import curve_fit
 
 from pipeline.graph import collect
 from pipeline.mcap_source import McapSource
-from pipeline.sim.torque import scenario_from_dict, simulate
+from pipeline.sim.torque import scenario_from_dict, simulate, transmission
 from pipeline.sim.torque_physics import _derivs
 
 # unlike the demo: unequal propellers and ratios, so that a k_J with one propeller twice is wrong
@@ -35,11 +35,9 @@ def run(tmp_path_factory):
 
 def _jacobian_mode_hz(s) -> float:
     """Undamped torsional frequency of the linearised equations of motion (no loads, no β)."""
-    (jb1, jb2), (i1, i2) = s.inertia_propellers, s.gear_ratios
-    c = s.stiffness0
     x0 = np.zeros(6)
     f0, f1, jac = np.zeros(6), np.zeros(6), np.zeros((6, 6))
-    args = (0.0, c, 0.0, s.inertia_turbine, jb1, jb2, i1, i2, 0.0, 0.0)
+    args = (0.0, s.stiffness0, transmission(s, 0.0, 0.0, 0.0))
     _derivs(x0, *args, f0)
     for j in range(6):
         x = x0.copy()

@@ -23,7 +23,7 @@ def test_kernels_take_at_most_eight_arguments():
     from numba.core.registry import CPUDispatcher
 
     kernels = {f"{m.__name__}.{name}": f.py_func.__code__.co_argcount
-               for m in _modules(stages) + _modules(pipeline) if not m.__name__.startswith("pipeline.sim")
+               for m in _modules(stages) + _modules(pipeline)
                for name, f in vars(m).items() if isinstance(f, CPUDispatcher) and f.__module__ == m.__name__}
     assert len(kernels) > 40
     assert {k: n for k, n in kernels.items() if n > MAX_KERNEL_ARGS} == {}

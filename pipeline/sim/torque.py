@@ -21,10 +21,11 @@ from pipeline.chunk import Chunk
 from pipeline.errors import UserError
 from pipeline.mcap_sink import McapSink
 from pipeline.rig import dump_rig
+from pipeline.settings import settings_record
 from stages.torque.model import amplitude_ratio, inertia_factor, stiffness  # the forward forms (eq. 9, 22)
 
 from .torque_families import is_family, realise
-from .torque_physics import _derivs, first_order_lowpass, integrate, sensor_signal
+from .torque_physics import SENSOR, TRANSMISSION, _derivs, first_order_lowpass, integrate, sensor_signal
 
 BLOCK_S = 0.5  # seconds of recording integrated and written at a time
 
@@ -141,13 +142,20 @@ def _profile(points: list, t: np.ndarray) -> np.ndarray:
     return np.interp(t, pts[:, 0], pts[:, 1])
 
 
+def transmission(s: TorqueScenario, beta: float, q1: float, q2: float) -> np.void:
+    """The scenario's TRANSMISSION record with shaft damping ``beta`` and loads ``q1``, ``q2``."""
+    (jb1, jb2), (i1, i2) = s.inertia_propellers, s.gear_ratios
+    return settings_record(TRANSMISSION, beta=beta, jt=s.inertia_turbine, jb1=jb1, jb2=jb2,
+                           i1=i1, i2=i2, q1=q1, q2=q2)
+
+
 def modal_damping(s: TorqueScenario, beta: float, q1: float, q2: float, wb0: float) -> float:
     """Damping ratio of the torsional mode, linearised at the design point (loads included)."""
-    (jb1, jb2), (i1, i2) = s.inertia_propellers, s.gear_ratios
+    i1, i2 = s.gear_ratios
     m, c = s.design_torque_nm, s.stiffness0
     x0 = np.array([m / c, (i1 + i2) * wb0, 0.0, wb0, 0.0, wb0])
     f0, f1, jac = np.zeros(6), np.zeros(6), np.zeros((6, 6))
-    args = (m, c, beta, s.inertia_turbine, jb1, jb2, i1, i2, q1, q2)
+    args = (m, c, transmission(s, beta, q1, q2))
     _derivs(x0, *args, f0)
     for j in range(6):
         h = 1e-6 * max(1.0, abs(x0[j]))
@@ -177,13 +185,18 @@ def simulate(s: TorqueScenario, out: str | Path) -> None:
     """Integrate the scenario and write the recording (sensors, truth, ``rig.toml``)."""
     rng = np.random.default_rng(s.seed)
     fs, n_total = s.sample_rate_hz, int(round(s.duration_s * s.sample_rate_hz))
-    (jb1, jb2), (i1, i2) = s.inertia_propellers, s.gear_ratios
+    i1, i2 = s.gear_ratios
     c0, k_j, jt = s.stiffness0, s.k_j, s.inertia_turbine
     js = amplitude_ratio(jt, s.inertia_propellers, s.gear_ratios)  # eq. 9: x̃1 = −js·x̃2
     w0 = s.speed_rpm * 2 * math.pi / 60.0
     wb0 = w0 / (i1 + i2)
     q1, q2 = i1 * s.design_torque_nm / wb0 ** 2, i2 * s.design_torque_nm / wb0 ** 2
     beta = shaft_damping(s, q1, q2, wb0)
+    shaft = transmission(s, beta, q1, q2)
+    g = s.gain_v_per_rad_s
+    gearbox, turbine = (settings_record(SENSOR, teeth=s.teeth, mount_phase=mount, gain=gain,
+                                        harmonic2=s.harmonic2, vib_gain=s.vibration_v_per_rad_s)
+                        for mount, gain in ((0.0, g), (s.mount_phase_rad, g * (1 + s.gain_mismatch))))
     m_start = float(_profile(s.torque_nm, np.zeros(1))[0])
     f_start = float(_profile(s.stiffness_factor, np.zeros(1))[0])
     state = np.array([m_start / (c0 * f_start), w0, 0.0, wb0, 0.0, wb0])
@@ -208,17 +221,14 @@ def simulate(s: TorqueScenario, out: str | Path) -> None:
                                                             + mod_phase))
             m_turb = _profile(s.torque_nm, t) + ripple * (1.0 - depth)
             stiff = c0 * _profile(s.stiffness_factor, t)
-            a1, a2, w1, w2, tw, twr = (np.empty(n) for _ in range(6))
-            integrate(state, m_turb, stiff, 1.0 / fs, beta, jt, jb1, jb2, i1, i2, q1, q2,
-                      a1, a2, w1, w2, tw, twr)
+            motion = np.empty((6, n))
+            integrate(state, m_turb, stiff, 1.0 / fs, shaft, motion)
+            a1, a2, w1, w2, tw, twr = motion
             noise = rng.standard_normal((2, n)) * s.noise_v
             x_turb = twr / (1.0 + js)  # torsional velocity of each end (eq. 5, 9)
             x_gear = -js * x_turb
-            g = s.gain_v_per_rad_s
-            u1 = sensor_signal(a1, w1, x_gear, noise[0], s.teeth, pitch[0], 0.0, g,
-                               s.harmonic2, s.vibration_v_per_rad_s)
-            u2 = sensor_signal(a2, w2, x_turb, noise[1], s.teeth, pitch[1], s.mount_phase_rad,
-                               g * (1 + s.gain_mismatch), s.harmonic2, s.vibration_v_per_rad_s)
+            u1 = sensor_signal(a1, w1, x_gear, noise[0], pitch[0], gearbox)
+            u2 = sensor_signal(a2, w2, x_turb, noise[1], pitch[1], turbine)
             sink.write(Chunk("/tach1/raw", lo, fs, u1, "V"))
             sink.write(Chunk("/tach2/raw", lo, fs, u2, "V"))
             pick = (idx % decim) == 0
