@@ -36,10 +36,15 @@ needs_browser = pytest.mark.skipif(not os.path.exists(CHROMIUM) and os.environ.g
                                    reason="no /usr/bin/chromium")
 
 
-def pixels_near(png: bytes, rgb, tol: int = 14) -> int:
+def pixels_near(png: bytes, rgb, tol_deg: float = 8.0, min_saturation: int = 60) -> int:
+    """Pixels of ``rgb``'s hue (within ``tol_deg``), saturated: a line under the translucent grey
+    truth keeps its hue but not its exact colour, so the hue is what says it is drawn."""
     from PIL import Image
-    a = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
-    return int((np.abs(a - np.array(rgb)).max(axis=2) <= tol).sum())
+    hsv = np.asarray(Image.open(io.BytesIO(png)).convert("RGB").convert("HSV")).astype(int)
+    hue = int(np.asarray(Image.new("RGB", (1, 1), tuple(rgb)).convert("HSV"))[0, 0, 0])
+    d = np.abs(hsv[..., 0] - hue)
+    d = np.minimum(d, 256 - d)
+    return int(((d <= tol_deg * 256 / 360) & (hsv[..., 1] >= min_saturation) & (hsv[..., 2] >= 60)).sum())
 
 
 def colours(png: bytes) -> int:

@@ -21,9 +21,11 @@ from pipeline.chunk import Chunk
 from pipeline.errors import UserError
 from pipeline.mcap_sink import McapSink
 from pipeline.rig import dump_rig
-from stages.torque.model import inertia_factor, stiffness  # the forward forms (eq. 22)
+from pipeline.settings import settings_record
+from stages.torque.model import amplitude_ratio, inertia_factor, stiffness  # the forward forms (eq. 9, 22)
 
-from .torque_physics import _derivs, first_order_lowpass, integrate, sensor_signal
+from .torque_families import is_family, realise
+from .torque_physics import SENSOR, TRANSMISSION, _derivs, first_order_lowpass, integrate, sensor_signal
 
 BLOCK_S = 0.5  # seconds of recording integrated and written at a time
 
@@ -90,7 +92,8 @@ class TorqueScenario:
 
 
 def load_scenario(path: str | Path, **overrides) -> TorqueScenario:
-    """Read a scenario TOML; ``overrides`` (e.g. seed, duration_s) win over the file."""
+    """Read a scenario TOML; ``overrides`` (e.g. seed, duration_s) win over the file. A family
+    (``torque_families.py``) gives its realisation ``seed``."""
     p = Path(path)
     try:
         raw = tomllib.loads(p.read_text(encoding="utf-8"))
@@ -98,7 +101,10 @@ def load_scenario(path: str | Path, **overrides) -> TorqueScenario:
         raise UserError(f"{p}: cannot read scenario: {e.strerror}") from None
     except tomllib.TOMLDecodeError as e:
         raise UserError(f"{p}: not valid TOML: {e}") from None
-    return scenario_from_dict(raw | {k: v for k, v in overrides.items() if v is not None}, str(p))
+    over = {k: v for k, v in overrides.items() if v is not None}
+    if is_family(raw):  # a family: the seed picks the realisation
+        raw = realise(raw, over.pop("seed", raw.get("seed", 0)), feasible)
+    return scenario_from_dict(raw | over, str(p))
 
 
 def scenario_from_dict(raw: dict, source: str = "scenario") -> TorqueScenario:
@@ -116,19 +122,40 @@ def scenario_from_dict(raw: dict, source: str = "scenario") -> TorqueScenario:
     return s
 
 
+def feasible(raw: dict) -> bool:
+    """Whether a scenario dict can be simulated: its damping exceeds the propeller loads' own."""
+    s = scenario_from_dict(dict(raw))
+    (i1, i2) = s.gear_ratios
+    wb0 = s.speed_rpm * 2 * math.pi / 60 / (i1 + i2)
+    q1, q2 = (i * s.design_torque_nm / wb0 ** 2 for i in (i1, i2))
+    return s.damping_ratio > modal_damping(s, 0.0, q1, q2, wb0)
+
+
+def family_scenario(path: str | Path, seed: int) -> TorqueScenario:
+    """Realisation ``seed`` of a family file (``recordings/scenarios/torque_family_*.toml``)."""
+    return load_scenario(path, seed=seed)
+
+
 def _profile(points: list, t: np.ndarray) -> np.ndarray:
     """Piecewise-linear profile of [[time_s, value], ...] (held outside the points)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     return np.interp(t, pts[:, 0], pts[:, 1])
 
 
+def transmission(s: TorqueScenario, beta: float, q1: float, q2: float) -> np.void:
+    """The scenario's TRANSMISSION record with shaft damping ``beta`` and loads ``q1``, ``q2``."""
+    (jb1, jb2), (i1, i2) = s.inertia_propellers, s.gear_ratios
+    return settings_record(TRANSMISSION, beta=beta, jt=s.inertia_turbine, jb1=jb1, jb2=jb2,
+                           i1=i1, i2=i2, q1=q1, q2=q2)
+
+
 def modal_damping(s: TorqueScenario, beta: float, q1: float, q2: float, wb0: float) -> float:
     """Damping ratio of the torsional mode, linearised at the design point (loads included)."""
-    (jb1, jb2), (i1, i2) = s.inertia_propellers, s.gear_ratios
+    i1, i2 = s.gear_ratios
     m, c = s.design_torque_nm, s.stiffness0
     x0 = np.array([m / c, (i1 + i2) * wb0, 0.0, wb0, 0.0, wb0])
     f0, f1, jac = np.zeros(6), np.zeros(6), np.zeros((6, 6))
-    args = (m, c, beta, s.inertia_turbine, jb1, jb2, i1, i2, q1, q2)
+    args = (m, c, transmission(s, beta, q1, q2))
     _derivs(x0, *args, f0)
     for j in range(6):
         h = 1e-6 * max(1.0, abs(x0[j]))
@@ -158,13 +185,18 @@ def simulate(s: TorqueScenario, out: str | Path) -> None:
     """Integrate the scenario and write the recording (sensors, truth, ``rig.toml``)."""
     rng = np.random.default_rng(s.seed)
     fs, n_total = s.sample_rate_hz, int(round(s.duration_s * s.sample_rate_hz))
-    (jb1, jb2), (i1, i2) = s.inertia_propellers, s.gear_ratios
+    i1, i2 = s.gear_ratios
     c0, k_j, jt = s.stiffness0, s.k_j, s.inertia_turbine
-    js = jt * (i1 * i1 / jb1 + i2 * i2 / jb2)  # eq. 9: x̃1 = −js·x̃2
+    js = amplitude_ratio(jt, s.inertia_propellers, s.gear_ratios)  # eq. 9: x̃1 = −js·x̃2
     w0 = s.speed_rpm * 2 * math.pi / 60.0
     wb0 = w0 / (i1 + i2)
     q1, q2 = i1 * s.design_torque_nm / wb0 ** 2, i2 * s.design_torque_nm / wb0 ** 2
     beta = shaft_damping(s, q1, q2, wb0)
+    shaft = transmission(s, beta, q1, q2)
+    g = s.gain_v_per_rad_s
+    gearbox, turbine = (settings_record(SENSOR, teeth=s.teeth, mount_phase=mount, gain=gain,
+                                        harmonic2=s.harmonic2, vib_gain=s.vibration_v_per_rad_s)
+                        for mount, gain in ((0.0, g), (s.mount_phase_rad, g * (1 + s.gain_mismatch))))
     m_start = float(_profile(s.torque_nm, np.zeros(1))[0])
     f_start = float(_profile(s.stiffness_factor, np.zeros(1))[0])
     state = np.array([m_start / (c0 * f_start), w0, 0.0, wb0, 0.0, wb0])
@@ -189,17 +221,14 @@ def simulate(s: TorqueScenario, out: str | Path) -> None:
                                                             + mod_phase))
             m_turb = _profile(s.torque_nm, t) + ripple * (1.0 - depth)
             stiff = c0 * _profile(s.stiffness_factor, t)
-            a1, a2, w1, w2, tw, twr = (np.empty(n) for _ in range(6))
-            integrate(state, m_turb, stiff, 1.0 / fs, beta, jt, jb1, jb2, i1, i2, q1, q2,
-                      a1, a2, w1, w2, tw, twr)
+            motion = np.empty((6, n))
+            integrate(state, m_turb, stiff, 1.0 / fs, shaft, motion)
+            a1, a2, w1, w2, tw, twr = motion
             noise = rng.standard_normal((2, n)) * s.noise_v
             x_turb = twr / (1.0 + js)  # torsional velocity of each end (eq. 5, 9)
             x_gear = -js * x_turb
-            g = s.gain_v_per_rad_s
-            u1 = sensor_signal(a1, w1, x_gear, noise[0], s.teeth, pitch[0], 0.0, g,
-                               s.harmonic2, s.vibration_v_per_rad_s)
-            u2 = sensor_signal(a2, w2, x_turb, noise[1], s.teeth, pitch[1], s.mount_phase_rad,
-                               g * (1 + s.gain_mismatch), s.harmonic2, s.vibration_v_per_rad_s)
+            u1 = sensor_signal(a1, w1, x_gear, noise[0], pitch[0], gearbox)
+            u2 = sensor_signal(a2, w2, x_turb, noise[1], pitch[1], turbine)
             sink.write(Chunk("/tach1/raw", lo, fs, u1, "V"))
             sink.write(Chunk("/tach2/raw", lo, fs, u2, "V"))
             pick = (idx % decim) == 0
