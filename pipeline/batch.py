@@ -65,7 +65,7 @@ class ValidShare:
 
 def replay_one(recording: str, out: str, options: dict) -> dict:
     """Replay ``recording`` into ``out`` (``options``: rig, start_s, end_s, chunk_ms, topics,
-    raw, compression); its summary, or why it failed."""
+    raw, compression, threads); its summary, or why it failed."""
     from .cli import error_line
     from .plan import plan_replay
     from .replay import replay

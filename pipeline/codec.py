@@ -156,7 +156,7 @@ def _decode_samples_runtime(data: bytes) -> Samples:
     return Samples(m.t0_ns, m.rate_hz, m.unit, nonempty[0] if nonempty else arrays[0])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _varints_encode(values):
     out = np.empty(len(values) * 10, dtype=np.uint8)
     k = 0
@@ -171,7 +171,7 @@ def _varints_encode(values):
     return out[:k]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _varints_decode(buf):
     out = np.empty(len(buf), dtype=np.int64)
     n = 0

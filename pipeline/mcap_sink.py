@@ -32,6 +32,7 @@ from .diagnostics import DIAGNOSTIC_SCHEMA, DIAGNOSTIC_SCHEMA_NAME, DIAGNOSTICS_
 from .mcap_source import RIG_ATTACHMENT
 from .paths import open_output
 from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK
+from .threads import WriterThread
 
 #: a topic not written for this long (recording time) no longer holds back the flushes
 STALE_S = 2.0
@@ -68,10 +69,13 @@ class McapSink:
 
     def __init__(self, path: str | Path, *, rig_text: str | None = None, command: str | None = None,
                  source: str | None = None, topics=None, compression: str = "lz4",
-                 max_samples: int = MAX_SAMPLES, max_span_s: float = MAX_SPAN_S, expect=()):
+                 max_samples: int = MAX_SAMPLES, max_span_s: float = MAX_SPAN_S, expect=(),
+                 background: bool = False):
         """``topics``: write only these; ``expect``: the topics the sink will be given (a chain's
         outputs), so that one whose first samples come late (a smoother's lag) is waited for,
-        up to ``STALE_S`` of recording, before later messages are written."""
+        up to ``STALE_S`` of recording, before later messages are written; ``background``: the
+        compression and the file writes in a thread of their own (:class:`pipeline.threads.WriterThread`,
+        the same bytes)."""
         self.path = Path(path)
         self.topics = None if topics is None else set(topics)
         self.expect = set(expect)
@@ -79,6 +83,8 @@ class McapSink:
         self.max_samples, self.max_span_s = max_samples, max_span_s
         self._file = open_output(self.path)
         self._writer = Writer(self._file, compression=COMPRESSION[compression], chunk_size=CHUNK_BYTES)
+        if background:
+            self._writer = WriterThread(self._writer)
         self._writer.start(profile="", library=f"rotorscope {__version__}")
         self._schema = {
             SAMPLE_CHUNK: self._writer.register_schema(SAMPLE_CHUNK, "protobuf", FILE_DESCRIPTOR_SET),
@@ -235,6 +241,8 @@ class McapSink:
             self._release(everything=True)
             self._writer.finish()
         finally:
+            if isinstance(self._writer, WriterThread):
+                self._writer.join()
             self._file.close()
 
     def __enter__(self):

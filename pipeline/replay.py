@@ -28,6 +28,7 @@ from .progress import Progress
 from .reliability import Problems, ReplayInterrupted, StopOnInterrupt
 from .replay_options import DEFAULT_CHUNK_MS, FOLLOW_TIMEOUT_S
 from .rig import Rig
+from .threads import ReadAhead, available_cores
 
 
 
@@ -96,7 +97,7 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
            topics: Iterable[str] | None = None, command: str | None = None, quiet: bool = True,
            compression: str = "lz4", raw_sinks: Iterable[Sink] = (), realtime: bool = False,
            follow: bool = False, follow_timeout_s: float = FOLLOW_TIMEOUT_S,
-           stderr: TextIO | None = None) -> ReplayStats:
+           stderr: TextIO | None = None, threads: int | None = None) -> ReplayStats:
     """Replay a recording through its chains; write results to ``out`` and ``sinks``.
 
     ``recording`` is a :class:`~pipeline.plan.ReplayPlan`, or a recording's path, planned here
@@ -108,7 +109,9 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
     stops the replay between two chunks with the results finished
     (:class:`~pipeline.reliability.ReplayInterrupted`); a recording of which no sample of the
     chains' inputs could be read is a :class:`~pipeline.mcap_source.RecordingError`, after the
-    results (with their ``/diagnostics``) are finished.
+    results (with their ``/diagnostics``) are finished. ``threads`` (default: the cores
+    available) of 2 or more read the recording ahead and write the results behind the chains,
+    each in a thread of its own (:mod:`pipeline.threads`; the same results, byte for byte).
     """
     if follow and (start_s is not None or end_s is not None):
         raise UserError("a followed recording is read whole: no --start/--end with --follow")
@@ -126,6 +129,7 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
     else:
         source = McapSource(plan.recording, topics=inputs, start_s=start_s, end_s=end_s,
                             chunk_ms=chunk_ms, on_problem=problems.report, quality=plan.checked)
+    pipelined = (available_cores() if threads is None else threads) > 1
     lo = start_s or 0.0
     hi = plan.duration_s if end_s is None else min(end_s, plan.duration_s)
     progress = Progress(f"replay {plan.recording.name}", None if follow else max(0.0, hi - lo),
@@ -136,7 +140,8 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
         if out is not None:
             expect = [t for t in written if t != DIAGNOSTICS_TOPIC and (not topics or matches(t, topics))]
             mcap_sink = McapSink(out, rig_text=plan.rig.text, command=command, expect=expect,
-                                 source=str(plan.recording), compression=compression)
+                                 source=str(plan.recording), compression=compression,
+                                 background=pipelined)
             problems.sinks.append(mcap_sink)
         all_sinks = ([mcap_sink] if mcap_sink else []) + list(sinks)
         raw_sinks = list(raw_sinks)
@@ -150,8 +155,11 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
             for d in plan.diagnostics:
                 problems.report(d)
             if not stop.requested:
+                source = ReadAhead(source) if pipelined else source
                 n_in = _feed(source, pipe, set(plan.inputs), raw, raw_sinks, realtime, progress, stop)
         finally:
+            if isinstance(source, ReadAhead):
+                source.close()
             for s in pipe.sinks:
                 s.close()
     problems.summary()

@@ -44,6 +44,10 @@ def add_arguments(p) -> None:
     p.add_argument("--compression", choices=["none", "lz4", "zstd"], default="lz4",
                    help="compression of the results file's chunks (default lz4: fast; zstd: "
                         "smaller, slower to write)")
+    p.add_argument("--threads", type=options.count, metavar="N",
+                   help="threads per replay (default: the cores available): 2 or more read the "
+                        "recording ahead and write the results behind the chains; results do "
+                        "not depend on it")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     rerun_options.add_arguments(p)
     replay_options.add_live_arguments(p)
@@ -141,7 +145,7 @@ def _run_one(args) -> int:
                            chunk_ms=args.chunk_ms, raw=args.raw, topics=args.topics,
                            command=command, quiet=args.quiet, compression=args.compression,
                            raw_sinks=live.sinks, realtime=args.realtime, follow=args.follow,
-                           follow_timeout_s=args.follow_timeout)
+                           follow_timeout_s=args.follow_timeout, threads=args.threads)
         except ReplayInterrupted as e:
             print(f"rotorscope: {e.word}: {out} is finished and complete up to {e.complete_s:.3f} s "
                   "of recording", file=sys.stderr)
@@ -163,7 +167,7 @@ def _run_batch(args) -> int:
         args.out_dir.mkdir(parents=True, exist_ok=True)
     options = {"rig": None if args.rig is None else str(args.rig.resolve()), "start_s": args.start,
                "end_s": args.end, "chunk_ms": args.chunk_ms, "topics": args.topics,
-               "raw": args.raw, "compression": args.compression,
+               "raw": args.raw, "compression": args.compression, "threads": args.threads,
                "command": shlex.join(["rotorscope", *sys.argv[1:]])}
     where = f" on Dask at {args.dask}" if args.dask else f" with {args.jobs} jobs" if args.jobs > 1 else ""
     print(f"replay: {len(recordings)} recordings{where}", file=sys.stderr)

@@ -109,7 +109,7 @@ def new_state() -> np.void:
                         edge1=nan, edge2=nan, edge3=nan)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def detect_kernel(x, start, opr, jumped, prm, st, ring):
     """Blade passages, gap codes and the detector's levels on a chunk of a code stream.
 
@@ -256,7 +256,7 @@ def detect_kernel(x, start, opr, jumped, prm, st, ring):
     return blades[:nb], gaps[:ng], levels[:nl], held
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _gap_code(ring, prm, i, region, c, c_code, middle):
     """(index, code, flags) of the gap from sample ``region`` to ``i`` (its highest sample
     ``c``, of code ``c_code``): the code at its ``middle`` (the previous blade + half a period;
@@ -280,7 +280,7 @@ def _gap_code(ring, prm, i, region, c, c_code, middle):
     return math.floor(pos + 0.5), code, flags
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _blade_exit(ring, st, prm, i, work):
     """The blade that ends before sample ``i``: its fitted C_I and position wait (``pending``)
     for the gap after it; the dip depth D and the blade period follow it."""
@@ -330,7 +330,7 @@ def _blade_exit(ring, st, prm, i, work):
     st["last_pos"] = pos
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _opr_edge(st, prm, o, prev, i):
     """A once-per-revolution transition at sample ``i`` (value ``o``, ``prev`` before it): a
     rising edge (sub-sample position, at the mid level) and its count, or the fall that
@@ -353,7 +353,7 @@ def _opr_edge(st, prm, o, prev, i):
         st["opr_high"] = 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _lose_track(blades, nb, st, v):
     """Back to acquisition at code ``v``: the waiting blade is emitted without its gap after;
     returns the new number of blades."""
@@ -368,7 +368,7 @@ def _lose_track(blades, nb, st, v):
     return nb
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _emit_blade(blades, nb, st, gap_after, extra_flags):
     """Write the waiting blade as ``blades[nb]``; returns ``nb + 1``."""
     b = blades[nb]

@@ -73,7 +73,7 @@ def calibration_inverse(probe: ProbeRig) -> CalibrationInverse:
     return CalibrationInverse(np.ascontiguousarray(p.x), np.ascontiguousarray(p.c), clearance_mm, -qii)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def pchip_eval(x, breaks, coefs):
     """A piecewise cubic at one point.
 
@@ -99,7 +99,7 @@ def pchip_eval(x, breaks, coefs):
     return ((coefs[0, j] * dx + coefs[1, j]) * dx + coefs[2, j]) * dx + coefs[3, j]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def clearance_kernel(code_blade, gap_before, gap_after, prm, breaks, coefs):
     """Clearance per passage: Δq = mean(q_II) − q_I, exactly free of ``a``, through the
     calibration.
@@ -149,7 +149,7 @@ def clearance_kernel(code_blade, gap_before, gap_after, prm, breaks, coefs):
     return y, qgap, flags
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def window_mean_kernel(index, value, watermark, prm, st):
     """Mean of ``value`` over each window [g − decim, g) of the global grid g = m·decim.
 
@@ -195,7 +195,7 @@ def window_mean_kernel(index, value, watermark, prm, st):
     return ends[:m], means[:m]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _close_windows(until, decim, st, ends, means, m):
     """Emit the mean of every open window whose end is at or before ``until`` (growing the
     outputs as needed); returns them and their new length."""
@@ -212,7 +212,7 @@ def _close_windows(until, decim, st, ends, means, m):
     return ends, means, m
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def block_mean_kernel(index, blade, rev, y, dc, prm, st, sums):
     """Per-blade means of clearance and ΔC over blocks of ``revs_per_block`` revolutions.
 

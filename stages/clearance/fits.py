@@ -39,7 +39,7 @@ def shape_table(p: float) -> np.ndarray:
     return (1.0 + np.linspace(0.0, SHAPE_U_MAX, SHAPE_STEPS + 1)) ** -p
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fit_parabola(ring, lo, hi, c):
     """Least-squares parabola ``A·t² + B·t + C`` through ring[lo..hi], ``t = j − c``.
 
@@ -90,7 +90,7 @@ def fit_parabola(ring, lo, hi, c):
     return a, tv, cc - b * b / (4.0 * a)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fit_value_at(ring, lo, hi, t):
     """Value at an instant of the least-squares parabola through ring[lo..hi].
 
@@ -112,7 +112,7 @@ def fit_value_at(ring, lo, hi, t):
     return val + a * tv * tv
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fit_extremum(ring, lo, hi, c, sample, sign):
     """Fitted extremum over ring[lo..hi] around the extreme sample ``c`` (value ``sample``).
 
@@ -141,7 +141,7 @@ def fit_extremum(ring, lo, hi, c, sample, sign):
     return False, float(c), sample, a
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def solve_in_place(m, r):
     """Solve ``m·x = r`` by Gaussian elimination with partial pivoting (small systems).
 
@@ -172,7 +172,7 @@ def solve_in_place(m, r):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fit_dip(ring, lo, hi, vertex, base, p, tab, work):
     """Least-squares fit of the dip shape ``B − A·(1 + ((t − t0)/W)²)^-p`` over ring[lo..hi].
 

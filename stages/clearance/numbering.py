@@ -50,7 +50,7 @@ def new_state() -> np.void:
     return state_record(NUMBER_STATE, first=np.nan, last_pos=np.nan, blade=-1, revolution=-1)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def number_kernel(pos, opr_ref, opr_period, opr_count, prm, st):
     """Blade number and revolution of each passage, and whether to keep it.
 

@@ -53,7 +53,7 @@ TEETH_SETTINGS = [
 ]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def add_window(ts, rings, w, fine, teeth, weight_min):
     """Window ``w``'s fine ψ into the ring, and the pattern slot of the window centred in the
     revolution that ``w`` ends updated.
@@ -99,7 +99,7 @@ def add_window(ts, rings, w, fine, teeth, weight_min):
     ts.pattern_sum += step
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def clear_pattern(ts, rings):
     """A new acquisition: the tooth indices start afresh, and so does the pattern."""
     rings["pattern"][:] = 0.0
@@ -108,7 +108,7 @@ def clear_pattern(ts, rings):
     ts.ready_slots = 0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def corrected(ts, rings, w, fine, teeth):
     """Window ``w``'s ψ less its tooth's zero-mean pattern, once every slot holds
     PATTERN_MIN_REVOLUTIONS revolutions (NaN before)."""
@@ -117,7 +117,7 @@ def corrected(ts, rings, w, fine, teeth):
     return fine - (rings[w % teeth].pattern - ts.pattern_sum / teeth)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def push(ts, tau, value):
     """A tooth's twist ``value`` at window centre ``tau`` into the TEETH_STATE ``ts``."""
     k = ts.count % GRID_TEETH
@@ -126,7 +126,7 @@ def push(ts, tau, value):
     ts.count += 1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _at(ts, g):
     """The twist at sample index ``g`` (not before the last call's), linear between the two
     teeth around it; NaN if none brackets it or either is flagged. Advances ``ts.cursor``."""
@@ -141,7 +141,7 @@ def _at(ts, g):
     return ts.value[a] + f * (ts.value[b] - ts.value[a])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def emit(ts, cfg, g):
     """The grid sample at input index ``g``: (twist, band-passed twist rate), NaN where unknown.
 
