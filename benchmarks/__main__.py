@@ -10,7 +10,7 @@ import sys
 
 import pipeline  # noqa: F401  (numba cache dir)
 
-SUITES = ["bench_codec", "bench_stages", "bench_chains", "bench_rerun", "bench_system"]
+SUITES = ["bench_codec", "bench_stages", "bench_chains", "bench_rerun", "bench_system", "bench_replay"]
 
 
 def machine() -> str:

@@ -83,8 +83,6 @@ class McapSink:
         self.max_samples, self.max_span_s = max_samples, max_span_s
         self._file = open_output(self.path)
         self._writer = Writer(self._file, compression=COMPRESSION[compression], chunk_size=CHUNK_BYTES)
-        if background:
-            self._writer = WriterThread(self._writer)
         self._writer.start(profile="", library=f"rotorscope {__version__}")
         self._schema = {
             SAMPLE_CHUNK: self._writer.register_schema(SAMPLE_CHUNK, "protobuf", FILE_DESCRIPTOR_SET),
@@ -105,6 +103,8 @@ class McapSink:
         if rig_text is not None:
             self._writer.add_attachment(0, 0, RIG_ATTACHMENT, "application/toml", rig_text.encode())
         self._writer.flush()   # a replay killed at once still leaves a file that says what it was
+        if background:   # from here on (the header is on disk)
+            self._writer = WriterThread(self._writer)
         self._closed = False
 
     def _channel(self, topic: str, schema: str) -> int:

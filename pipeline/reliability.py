@@ -16,6 +16,7 @@ checks, is decided with the rest of the plan (:mod:`pipeline.plan`).
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -30,6 +31,8 @@ SIGNALS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated"}
 #: stderr lines per diagnostic kind; the rest are counted (a recording of 50 000 broken channels
 #: must not print 50 000 lines)
 LINES_PER_KIND = 20
+#: a signal that comes while a module is being imported is delivered again this much later (s)
+RETRY_S = 0.05
 
 
 class Interrupted(KeyboardInterrupt):
@@ -56,7 +59,19 @@ class ReplayInterrupted(Interrupted):
         self.complete_s = complete_s
 
 
+def _importing(frame) -> bool:
+    """Whether ``frame`` runs inside Python's import machinery (a module being executed)."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _raise(signum, frame) -> None:
+    if _importing(frame):   # raised there, it leaves half-made modules that fail later: again soon
+        threading.Timer(RETRY_S, os.kill, (os.getpid(), signum)).start()
+        return
     raise Interrupted(signum)
 
 

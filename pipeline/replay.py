@@ -28,7 +28,7 @@ from .progress import Progress
 from .reliability import Problems, ReplayInterrupted, StopOnInterrupt
 from .replay_options import DEFAULT_CHUNK_MS, FOLLOW_TIMEOUT_S
 from .rig import Rig
-from .threads import ReadAhead, available_cores
+from .threads import ReadAhead, SinkThread, available_cores
 
 
 
@@ -144,7 +144,7 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
                                  background=pipelined)
             problems.sinks.append(mcap_sink)
         all_sinks = ([mcap_sink] if mcap_sink else []) + list(sinks)
-        raw_sinks = list(raw_sinks)
+        raw_sinks = [SinkThread(s) if pipelined else s for s in raw_sinks]   # rerun's logging
         problems.sinks += [s for s in [*sinks, *raw_sinks] if hasattr(s, "write_diagnostic")]
         if topics:
             all_sinks = [TopicFilter(s, topics) for s in all_sinks]

@@ -123,19 +123,20 @@ class ReadAhead:
 
 
 class WriterThread:
-    """An mcap ``Writer`` whose calls are made in a thread of its own, in the order made here.
+    """An object (the mcap ``Writer``) whose calls are made in a thread of its own, in the order
+    they are made here.
 
-    ``add_message`` and ``flush`` (the compression and the file writes) return at once; the
-    other calls (registering a schema or channel, ``finish``) wait for those queued before
-    them and return their result. An error in the thread (a full disk) is raised by the next
-    call. :meth:`join` ends the thread.
+    The calls named in ``behind`` (the writer's ``add_message`` and ``flush``: the compression
+    and the file writes) return at once; the others (registering a schema or channel,
+    ``finish``) wait for those queued before them and return their result. An error in the
+    thread (a full disk) is raised by the next call. :meth:`join` ends the thread.
     """
 
-    #: the calls that return nothing and need not be waited for
+    #: the mcap ``Writer``'s calls that return nothing and need not be waited for
     BEHIND = frozenset({"add_message", "flush", "add_metadata", "add_attachment"})
 
-    def __init__(self, writer, depth: int = WRITE_BEHIND):
-        self._writer = writer
+    def __init__(self, writer, depth: int = WRITE_BEHIND, behind: frozenset = BEHIND):
+        self._writer, self._behind = writer, behind
         self._queue: queue.Queue = queue.Queue(depth)
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="rotorscope-write", daemon=True)
@@ -162,7 +163,7 @@ class WriterThread:
     def _call(self, name: str, args: tuple, kwargs: dict):
         if self._error is not None:
             raise self._error
-        if name in self.BEHIND:
+        if name in self._behind:
             self._queue.put((name, args, kwargs, None))
             return None
         result: list = []
@@ -173,6 +174,7 @@ class WriterThread:
         return result[0]
 
     def __getattr__(self, name: str):
+        getattr(self._writer, name)   # an AttributeError here, for what the object lacks
         return lambda *args, **kwargs: self._call(name, args, kwargs)
 
     def join(self) -> None:
@@ -182,4 +184,18 @@ class WriterThread:
             self._thread.join()
 
 
-__all__ = ["READ_AHEAD", "ReadAhead", "WRITE_BEHIND", "WriterThread", "available_cores"]
+class SinkThread(WriterThread):
+    """A sink (the rerun sink) run in a thread of its own: ``write`` and ``write_diagnostic``
+    return at once, ``close`` waits for them, closes the sink and ends the thread."""
+
+    def __init__(self, sink, depth: int = WRITE_BEHIND):
+        super().__init__(sink, depth, behind=frozenset({"write", "write_diagnostic"}))
+
+    def close(self) -> None:
+        try:
+            self._call("close", (), {})
+        finally:
+            self.join()
+
+
+__all__ = ["READ_AHEAD", "ReadAhead", "SinkThread", "WRITE_BEHIND", "WriterThread", "available_cores"]

@@ -39,3 +39,26 @@ def test_a_torque_replay_loads_neither_rerun_nor_the_simulators(tmp_path):
     assert "numba" in mods and "mcap" in mods
     heavy = {m.split(".")[0] for m in mods} & {"rerun", "matplotlib", "dask"}
     assert not heavy and not any(m.startswith("pipeline.sim") for m in mods), mods
+
+
+SIGNAL_IN_IMPORT = """
+import os, signal, sys, time
+sys.path.insert(0, sys.argv[1])
+from pipeline.reliability import Interrupted, handle_signals
+handle_signals()
+try:
+    import slow_module
+    time.sleep(5)
+except Interrupted:
+    print("whole" if sys.modules["slow_module"].DONE else "half")
+"""
+
+
+def test_a_signal_during_an_import_is_raised_after_it(tmp_path):
+    """Lazy imports run while a user may press Ctrl-C: raised inside the import machinery, the
+    interrupt would leave half-made modules that fail later with a traceback."""
+    (tmp_path / "slow_module.py").write_text(
+        "import os, signal, time\nos.kill(os.getpid(), signal.SIGINT)\ntime.sleep(0.3)\nDONE = True\n")
+    r = subprocess.run([sys.executable, "-c", SIGNAL_IN_IMPORT, str(tmp_path)], capture_output=True,
+                       text=True, timeout=60)
+    assert r.stdout.strip() == "whole", r.stderr

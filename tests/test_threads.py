@@ -8,7 +8,7 @@ import pytest
 
 from pipeline.results import load
 from pipeline.replay import replay
-from pipeline.threads import ReadAhead, WriterThread
+from pipeline.threads import ReadAhead, SinkThread, WriterThread
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMOS = [ROOT / "recordings" / "torque_demo.mcap", ROOT / "recordings" / "clearance_demo.mcap"]
@@ -112,3 +112,25 @@ def test_the_writer_thread_keeps_the_order_returns_results_and_raises_errors_lat
         w.add_message(1)
     w.join()
     assert disk.calls == [*range(10), "/a"]
+
+
+class Shown:
+    def __init__(self):
+        self.got, self.closed = [], False
+
+    def write(self, item):
+        self.got.append(item)
+
+    def close(self):
+        self.closed = True
+
+
+def test_a_sink_thread_writes_in_order_and_closes_after_the_last_write():
+    inner = Shown()
+    sink = SinkThread(inner, depth=3)
+    for k in range(20):
+        sink.write(k)
+    with pytest.raises(AttributeError):
+        sink.write_diagnostic   # the sink has none: replay does not give it the problems
+    sink.close()
+    assert inner.got == list(range(20)) and inner.closed and not sink._thread.is_alive()

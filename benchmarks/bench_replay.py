@@ -1,0 +1,136 @@
+"""Whole-replay figures (issue 17): what a user waits for, ``rotorscope replay`` as a command.
+
+- speed: the slope between a full replay of a long recording and one of its first 2 s (so that
+  start-up and the first kernel loads cancel), every intermediate written to MCAP, medians of
+  interleaved runs, single-threaded (``--threads 1``) and pipelined (the default);
+- ``--rerun FILE.rrd``: what it adds to the same slope;
+- peak memory (VmHWM) of a replay of the first 2 s and of the whole recording;
+- start-up: ``python -X importtime`` of ``rotorscope --help``, the wall time of ``--help`` and
+  of a replay of 0.01 s, numba's cache warm;
+- where the pipelined replay's time goes: CPU of the chains' thread and of the reading and
+  writing threads (in-process, ``time.thread_time``), the floor it sets on a 2-core machine.
+
+Each figure says the host's load average when it was taken (the machine is shared).
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from .timing import Row
+
+#: long recordings, as the issue's figures: (kind, seconds, seed)
+RECORDINGS = (("torque", 40.0, 13), ("clearance", 12.0, 13))
+#: the short replay whose time is subtracted (start-up, first kernel loads)
+HEAD_S = 2.0
+#: interleaved rounds per figure (their median is reported)
+ROUNDS = 3
+#: wall-time runs of the start-up commands (median)
+STARTUP_RUNS = 5
+RSS_SCRIPT = """
+import sys
+from pipeline.replay import replay
+replay(sys.argv[1], out=sys.argv[2], end_s=float(sys.argv[3]) if sys.argv[3] != "-" else None)
+print(next(l.split()[1] for l in open("/proc/self/status") if l.startswith("VmHWM")))
+"""
+CPU_SCRIPT = """
+import resource, sys, time
+from pipeline.replay import replay
+replay(sys.argv[1], out=sys.argv[2], threads=int(sys.argv[3]), end_s=float(sys.argv[4]))
+t0, p0 = time.thread_time(), resource.getrusage(resource.RUSAGE_SELF)
+w0 = time.perf_counter()
+s = replay(sys.argv[1], out=sys.argv[2], threads=int(sys.argv[3]))
+p1 = resource.getrusage(resource.RUSAGE_SELF)
+main = time.thread_time() - t0
+total = (p1.ru_utime + p1.ru_stime) - (p0.ru_utime + p0.ru_stime)
+print(s.recording_s, main, total, time.perf_counter() - w0)
+"""
+
+
+def load() -> str:
+    return "load " + " ".join(open("/proc/loadavg").read().split()[:3])
+
+
+def _run(*args: str) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "pipeline", *args], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def _replay(rec: Path, out: Path, *extra: str) -> float:
+    return _run("replay", str(rec), "--out", str(out), "--quiet", *extra)
+
+
+def slopes(rec: Path, duration_s: float, tmp: Path, variants: dict[str, list[str]]) -> dict[str, float]:
+    """Median seconds of wall time per second of recording beyond the first ``HEAD_S``, per
+    variant (its extra options), the variants' runs interleaved."""
+    runs: dict[str, list[float]] = {k: [] for k in variants}
+    for k, extra in variants.items():   # warm numba's cache and the page cache
+        _replay(rec, tmp / "warm.mcap", "--end", str(HEAD_S), *extra)
+    for _ in range(ROUNDS):
+        for k, extra in variants.items():
+            head = _replay(rec, tmp / "head.mcap", "--end", str(HEAD_S), *extra)
+            full = _replay(rec, tmp / "full.mcap", *extra)
+            runs[k].append((full - head) / (duration_s - HEAD_S))
+    return {k: statistics.median(v) for k, v in runs.items()}
+
+
+def _peak_mb(rec: Path, out: Path, end_s: float | None) -> float:
+    r = subprocess.run([sys.executable, "-c", RSS_SCRIPT, str(rec), str(out), "-" if end_s is None else str(end_s)],
+                       check=True, capture_output=True, text=True)
+    return int(r.stdout.split()[-1]) / 1024
+
+
+def _cpu_split(rec: Path, out: Path) -> str:
+    r = subprocess.run([sys.executable, "-c", CPU_SCRIPT, str(rec), str(out), "2", str(HEAD_S)],
+                       check=True, capture_output=True, text=True)
+    rec_s, main, total, wall = map(float, r.stdout.split())
+    return (f"pipelined, in-process: the chains' thread {main:.2f} s CPU, reading + writing threads "
+            f"{total - main:.2f} s, wall {wall:.2f} s for {rec_s:g} s of recording: on 2 free cores "
+            f"at most {rec_s / max(main, total - main, total / 2):.0f}x real time "
+            f"(single thread: {rec_s / total:.0f}x) [{load()}]")
+
+
+def startup_notes(tmp: Path, rec: Path) -> list[str]:
+    r = subprocess.run([sys.executable, "-X", "importtime", "-m", "pipeline", "--help"],
+                       capture_output=True, text=True, check=True)
+    top = [int(line.split("|")[1]) for line in r.stderr.splitlines()
+           if line.startswith("import time:") and "|" in line and not line.split("|")[2].startswith("  ")
+           and line.split("|")[1].strip().isdigit()]
+    _replay(rec, tmp / "s.mcap", "--end", "0.01")   # the cache warm
+    helps = [_run("--help") for _ in range(STARTUP_RUNS)]
+    shorts = [_replay(rec, tmp / "s.mcap", "--end", "0.01") for _ in range(STARTUP_RUNS)]
+    return [f"start-up: `python -X importtime -m pipeline --help` imports for {sum(top) / 1e6:.2f} s; "
+            f"`rotorscope --help` {statistics.median(helps):.2f} s wall, a replay of 0.01 s "
+            f"{statistics.median(shorts):.2f} s wall (medians of {STARTUP_RUNS}, numba's cache warm) [{load()}]"]
+
+
+def run() -> tuple[list[Row], list[str]]:
+    tmp = Path(tempfile.mkdtemp(prefix="rotorscope-replay-"))
+    notes = [f"{os.cpu_count()} cores; whole `replay --quiet`, every intermediate to MCAP; speed = "
+             f"(T - {HEAD_S:g} s) / (wall(T) - wall(first {HEAD_S:g} s)), medians of {ROUNDS} interleaved"]
+    recs = {}
+    for kind, dur, seed in RECORDINGS:
+        rec = recs[kind] = tmp / f"{kind}_{dur:g}s.mcap"
+        _run("simulate", kind, "--out", str(rec), "--duration", str(dur), "--seed", str(seed))
+    notes += startup_notes(tmp, recs["torque"])
+    for kind, dur, _ in RECORDINGS:
+        rec = recs[kind]
+        s = slopes(rec, dur, tmp, {"1 thread": ["--threads", "1"], "pipelined": [],
+                                   "pipelined + --rerun": ["--rerun", str(tmp / "r.rrd")]})
+        x = {k: 1 / v for k, v in s.items()}
+        notes.append(f"{kind} ({dur:g} s): {x['1 thread']:.0f}x real time with --threads 1, "
+                     f"{x['pipelined']:.0f}x pipelined; --rerun FILE.rrd adds "
+                     f"{100 * (s['pipelined + --rerun'] / s['pipelined'] - 1):.0f} % [{load()}]")
+        notes.append(f"{kind}: " + _cpu_split(rec, tmp / "cpu.mcap"))
+        head, full = _peak_mb(rec, tmp / "m.mcap", HEAD_S), _peak_mb(rec, tmp / "m.mcap", None)
+        notes.append(f"{kind}: peak memory {head:.0f} MB replaying {HEAD_S:g} s, {full:.0f} MB "
+                     f"replaying {dur:g} s (+{full - head:.1f} MB) [{load()}]")
+    return [], notes
