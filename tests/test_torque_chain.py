@@ -156,3 +156,24 @@ def test_twist_out_of_range_is_flagged_not_wrapped(tmp_path_factory):
     assert np.all(v[end] & F.TWIST_RANGE) and np.all(np.isnan(tw[end]))
     assert np.all(psi[end] - rig.torque.phase_offset_rad > math.pi)  # ψ went on, unwrapped
     assert np.nanmax(np.abs(np.diff(psi[200:]))) < 0.05
+
+
+def test_no_torque_where_the_reading_is_flagged():
+    """M = c·δα (eq. 17) only where valid is 0: a flagged phase bit or a lost lock gives NaN even
+    where twist and stiffness are numbers (the chain's own NaNs usually mask them already)."""
+    from stages.torque.combine import StiffnessTorque
+    n = 400
+    twist = np.full(n, 0.02)
+    pflags = np.zeros(n, np.int32)
+    pflags[50:60] = F.SPEED_LOW
+    c = np.full(n, 5.0e5)
+    lock = np.ones(n)
+    lock[200:260] = 0.0
+    mk = lambda name, x: Chunk(name, 0, OUT_RATE, x, "")  # noqa: E731
+    torque, valid = StiffnessTorque("tw", "pf", "c", "lock").process(
+        mk("tw", twist), mk("pf", pflags), mk("c", c), mk("lock", lock))
+    flagged = np.zeros(n, bool)
+    flagged[50:60] = flagged[200:260] = True
+    assert np.array_equal(valid.samples != 0, flagged)
+    assert np.all(valid.samples[200:260] & F.NOT_LOCKED) and np.all(valid.samples[50:60] & F.SPEED_LOW)
+    assert np.all(np.isnan(torque.samples[flagged])) and np.allclose(torque.samples[~flagged], 1.0e4)
