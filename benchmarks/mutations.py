@@ -6,11 +6,10 @@ Each mutation of ``benchmarks/mutation_list.py`` replaces exact snippets of the 
 (each must occur once, so a refactor that moves it makes the mutation fail loudly instead of
 testing nothing). For each, the repository is copied to a scratch folder, the bug planted, and
 its chain's truth-based tests (:data:`TORQUE_TESTS`, :data:`CLEARANCE_TESTS`: the chains scored
-against the simulators' truth, and the simulators checked against the seeds and their own
-dynamics; not the golden regress files, nor the plain references that copy the chains'
-arithmetic) run with ``-x``. A mutation is caught when a test fails. The report lists every
-mutation, whether it was caught and by which test; the list and its last result are in
-docs/mutations.md.
+against the simulators' truth first, then the simulators checked against the seeds and their own
+dynamics; not the golden files, tests marked ``golden``, nor the plain references that copy the
+chains' arithmetic) run with ``-x``. A mutation is caught when a test fails; the report names the
+first. The list and its last result are in docs/mutations.md.
 """
 
 from __future__ import annotations
@@ -29,10 +28,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: the tests that score a chain against truth (the simulators' truth, checked itself against the
 #: seeds and the integrated dynamics in test_sim_*), per chain: a mutation runs its chain's
-TORQUE_TESTS = ("tests/test_sim_truth.py", "tests/test_torque_chain.py",
-                "tests/test_torque_realisations.py", "tests/test_sim_torque.py")
-CLEARANCE_TESTS = ("tests/test_sim_clearance.py", "tests/test_influence.py", "tests/test_clearance.py",
-                   "tests/test_clearance_commands.py", "tests/test_clearance_heldout.py")
+TORQUE_TESTS = ("tests/test_torque_chain.py", "tests/test_torque_realisations.py",
+                "tests/test_sim_truth.py", "tests/test_sim_torque.py")
+CLEARANCE_TESTS = ("tests/test_clearance.py", "tests/test_clearance_commands.py",
+                   "tests/test_clearance_heldout.py", "tests/test_sim_clearance.py", "tests/test_influence.py")
 
 
 @dataclass(frozen=True)
@@ -86,7 +85,7 @@ def run_one(m: Mutation, scratch: Path, tests: tuple[str, ...]) -> tuple[bool, s
                PYTHONDONTWRITEBYTECODE="1")
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
-                        *tests], cwd=root, env=env, capture_output=True, text=True)
+                        "-m", "not golden", *tests], cwd=root, env=env, capture_output=True, text=True)
     failed = next((line.split(" ")[1] for line in r.stdout.splitlines()
                    if line.startswith(("FAILED ", "ERROR "))), "")
     return r.returncode != 0, failed, time.perf_counter() - t0

@@ -75,6 +75,7 @@ def test_recording_holds_signals_truth_and_rig(tmp_path):
     assert parse_rig(src.rig_text).probes[0].calibration is not None
 
 
+@pytest.mark.golden
 @pytest.mark.parametrize("name", ["clearance_demo"])
 def test_shipped_recording_regenerates_bit_for_bit(name):
     from pathlib import Path

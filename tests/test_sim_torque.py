@@ -99,6 +99,7 @@ def test_truth_frequency_is_the_vibration_peak(recording):
     assert amps[0] / amps[1] == pytest.approx(ratio, rel=0.05)
 
 
+@pytest.mark.golden
 def test_demo_regenerates_bit_for_bit(tmp_path):
     demo = REPO / "recordings" / "torque_demo.mcap"
     out = tmp_path / "again.mcap"
