@@ -98,18 +98,31 @@ def _cpu_split(rec: Path, out: Path) -> str:
             f"(single thread: {rec_s / total:.0f}x) [{load()}]")
 
 
-def startup_notes(tmp: Path, rec: Path) -> list[str]:
-    r = subprocess.run([sys.executable, "-X", "importtime", "-m", "pipeline", "--help"],
+def _imports(*args: str) -> dict[str, float]:
+    """Seconds of ``python -X importtime -m pipeline ARGS`` per top-level package imported."""
+    r = subprocess.run([sys.executable, "-X", "importtime", "-m", "pipeline", *args],
                        capture_output=True, text=True, check=True)
-    top = [int(line.split("|")[1]) for line in r.stderr.splitlines()
-           if line.startswith("import time:") and "|" in line and not line.split("|")[2].startswith("  ")
-           and line.split("|")[1].strip().isdigit()]
-    _replay(rec, tmp / "s.mcap", "--end", "0.01")   # the cache warm
+    out: dict[str, float] = {}
+    for line in r.stderr.splitlines():
+        parts = line.split("|")
+        if line.startswith("import time:") and len(parts) == 3 and parts[1].strip().isdigit() \
+                and not parts[2].startswith("  "):
+            name = parts[2].strip().split(".")[0]
+            out[name] = out.get(name, 0.0) + int(parts[1]) / 1e6
+    return out
+
+
+def startup_notes(tmp: Path, rec: Path) -> list[str]:
+    short = ["replay", str(rec), "--out", str(tmp / "s.mcap"), "--quiet", "--end", "0.01"]
+    _run(*short)   # the cache warm
     helps = [_run("--help") for _ in range(STARTUP_RUNS)]
-    shorts = [_replay(rec, tmp / "s.mcap", "--end", "0.01") for _ in range(STARTUP_RUNS)]
-    return [f"start-up: `python -X importtime -m pipeline --help` imports for {sum(top) / 1e6:.2f} s; "
-            f"`rotorscope --help` {statistics.median(helps):.2f} s wall, a replay of 0.01 s "
-            f"{statistics.median(shorts):.2f} s wall (medians of {STARTUP_RUNS}, numba's cache warm) [{load()}]"]
+    shorts = [_run(*short) for _ in range(STARTUP_RUNS)]
+    heavy = sorted(_imports(*short).items(), key=lambda kv: -kv[1])[:5]
+    return [f"start-up: `python -X importtime -m pipeline --help` imports for "
+            f"{sum(_imports('--help').values()):.2f} s; `python -m pipeline --help` {statistics.median(helps):.2f} s "
+            f"wall, a replay of 0.01 s {statistics.median(shorts):.2f} s wall (medians of {STARTUP_RUNS}, "
+            f"numba's cache warm); that replay's heaviest imports: "
+            + ", ".join(f"{k} {v:.2f} s" for k, v in heavy) + f" [{load()}]"]
 
 
 def run() -> tuple[list[Row], list[str]]:
