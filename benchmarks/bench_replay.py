@@ -33,6 +33,8 @@ HEAD_S = 2.0
 ROUNDS = 3
 #: wall-time runs of the start-up commands (median)
 STARTUP_RUNS = 5
+#: the imports whose cumulative time the start-up figures name
+HEAVY = ("numpy", "numba", "scipy.signal", "scipy.interpolate", "mcap", "rerun", "stages.torque.chain")
 RSS_SCRIPT = """
 import sys
 from pipeline.replay import replay
@@ -99,16 +101,20 @@ def _cpu_split(rec: Path, out: Path) -> str:
 
 
 def _imports(*args: str) -> dict[str, float]:
-    """Seconds of ``python -X importtime -m pipeline ARGS`` per top-level package imported."""
+    """Seconds of ``python -X importtime -m pipeline ARGS``: ``total`` (top-level imports) and
+    the cumulative time of each module of ``HEAVY`` imported."""
     r = subprocess.run([sys.executable, "-X", "importtime", "-m", "pipeline", *args],
                        capture_output=True, text=True, check=True)
-    out: dict[str, float] = {}
+    out = {"total": 0.0}
     for line in r.stderr.splitlines():
         parts = line.split("|")
-        if line.startswith("import time:") and len(parts) == 3 and parts[1].strip().isdigit() \
-                and not parts[2].startswith("  "):
-            name = parts[2].strip().split(".")[0]
-            out[name] = out.get(name, 0.0) + int(parts[1]) / 1e6
+        if not (line.startswith("import time:") and len(parts) == 3 and parts[1].strip().isdigit()):
+            continue
+        name, cumulative = parts[2].strip(), int(parts[1]) / 1e6
+        if not parts[2].startswith("  "):
+            out["total"] += cumulative
+        if name in HEAVY:
+            out[name] = cumulative
     return out
 
 
@@ -117,12 +123,12 @@ def startup_notes(tmp: Path, rec: Path) -> list[str]:
     _run(*short)   # the cache warm
     helps = [_run("--help") for _ in range(STARTUP_RUNS)]
     shorts = [_run(*short) for _ in range(STARTUP_RUNS)]
-    heavy = sorted(_imports(*short).items(), key=lambda kv: -kv[1])[:5]
+    imports = _imports(*short)
     return [f"start-up: `python -X importtime -m pipeline --help` imports for "
-            f"{sum(_imports('--help').values()):.2f} s; `python -m pipeline --help` {statistics.median(helps):.2f} s "
+            f"{_imports('--help')['total']:.2f} s; `python -m pipeline --help` {statistics.median(helps):.2f} s "
             f"wall, a replay of 0.01 s {statistics.median(shorts):.2f} s wall (medians of {STARTUP_RUNS}, "
-            f"numba's cache warm); that replay's heaviest imports: "
-            + ", ".join(f"{k} {v:.2f} s" for k, v in heavy) + f" [{load()}]"]
+            f"numba's cache warm); that replay imports for {imports.pop('total'):.2f} s, of which "
+            + ", ".join(f"{k} {v:.2f} s" for k, v in imports.items()) + f" [{load()}]"]
 
 
 def run() -> tuple[list[Row], list[str]]:

@@ -18,9 +18,9 @@ import threading
 from typing import Iterator
 
 #: source chunks read ahead of the chains (each about a processing chunk of one channel)
-READ_AHEAD = 16
+READ_AHEAD = 8
 #: calls to the results file's writer waiting to be made (each at most one message, <= 0.5 MB)
-WRITE_BEHIND = 32
+WRITE_BEHIND = 8
 #: how often (seconds) a thread blocked on a full or empty queue looks whether to stop
 POLL_S = 0.1
 
