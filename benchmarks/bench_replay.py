@@ -54,6 +54,20 @@ total = (p1.ru_utime + p1.ru_stime) - (p0.ru_utime + p0.ru_stime)
 print(s.recording_s, main, total, time.perf_counter() - w0)
 """
 
+AB_SCRIPT = """
+import statistics, sys, time
+from pipeline.replay import replay
+walls = {1: [], 2: []}
+for t in walls:
+    replay(sys.argv[1], out=sys.argv[2], threads=t, end_s=1.0)
+for _ in range(int(sys.argv[3])):
+    for t in walls:
+        t0 = time.perf_counter()
+        s = replay(sys.argv[1], out=sys.argv[2], threads=t)
+        walls[t].append(time.perf_counter() - t0)
+print(s.recording_s, *(statistics.median(w) for w in walls.values()))
+"""
+
 
 def load() -> str:
     return "load " + " ".join(open("/proc/loadavg").read().split()[:3])
@@ -118,6 +132,16 @@ def _imports(*args: str) -> dict[str, float]:
     return out
 
 
+def _in_process(rec: Path, out: Path) -> str:
+    """Whole replays in one process (no start-up), ``--threads 1`` and 2 interleaved: steadier
+    on a shared host than the slope between two commands."""
+    r = subprocess.run([sys.executable, "-c", AB_SCRIPT, str(rec), str(out), str(2 * ROUNDS - 1)],
+                       check=True, capture_output=True, text=True)
+    rec_s, one, two = map(float, r.stdout.split())
+    return (f"in-process, medians of {2 * ROUNDS - 1} interleaved: {rec_s / one:.0f}x real time with "
+            f"--threads 1, {rec_s / two:.0f}x pipelined [{load()}]")
+
+
 def startup_notes(tmp: Path, rec: Path) -> list[str]:
     short = ["replay", str(rec), "--out", str(tmp / "s.mcap"), "--quiet", "--end", "0.01"]
     _run(*short)   # the cache warm
@@ -148,6 +172,7 @@ def run() -> tuple[list[Row], list[str]]:
         notes.append(f"{kind} ({dur:g} s): {x['1 thread']:.0f}x real time with --threads 1, "
                      f"{x['pipelined']:.0f}x pipelined; --rerun FILE.rrd adds "
                      f"{100 * (s['pipelined + --rerun'] / s['pipelined'] - 1):.0f} % [{load()}]")
+        notes.append(f"{kind}: " + _in_process(rec, tmp / "ab.mcap"))
         notes.append(f"{kind}: " + _cpu_split(rec, tmp / "cpu.mcap"))
         head, full = _peak_mb(rec, tmp / "m.mcap", HEAD_S), _peak_mb(rec, tmp / "m.mcap", None)
         notes.append(f"{kind}: peak memory {head:.0f} MB replaying {HEAD_S:g} s, {full:.0f} MB "
