@@ -35,8 +35,10 @@ def test_help_and_option_errors_load_no_heavy_library(argv):
 
 
 def test_a_torque_replay_loads_neither_rerun_nor_the_simulators(tmp_path):
+    loaded("replay", str(DEMO), "--end", "0.01", "--out", str(tmp_path / "r.mcap"), "--quiet")
     mods = loaded("replay", str(DEMO), "--end", "0.01", "--out", str(tmp_path / "r.mcap"), "--quiet")
     assert "numba" in mods and "mcap" in mods
+    assert "scipy.signal" not in mods   # its filter designs were kept (pipeline.designs)
     heavy = {m.split(".")[0] for m in mods} & {"rerun", "matplotlib", "dask"}
     assert not heavy and not any(m.startswith("pipeline.sim") for m in mods), mods
 
@@ -62,3 +64,23 @@ def test_a_signal_during_an_import_is_raised_after_it(tmp_path):
     r = subprocess.run([sys.executable, "-c", SIGNAL_IN_IMPORT, str(tmp_path)], capture_output=True,
                        text=True, timeout=60)
     assert r.stdout.strip() == "whole", r.stderr
+
+
+@pytest.mark.parametrize("args", [(2, 4000.0, "highpass", 100_000.0), (4, [50.0, 900.0], "bandpass", 10_000.0)])
+def test_a_kept_design_is_scipys_bit_for_bit(tmp_path, monkeypatch, args):
+    from scipy import signal
+
+    from pipeline.designs import FOLDER, design
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    order, f, kind, fs = args
+    want = signal.butter(order, f, kind, fs=fs, output="sos")
+    first = design("butter", order, f, kind, fs=fs, output="sos")     # designed, and kept
+    (kept,) = (tmp_path / FOLDER).glob("*.npy")
+    second = design("butter", order, f, kind, fs=fs, output="sos")    # read back
+    assert first.tobytes() == want.tobytes() and second.tobytes() == want.tobytes()
+    kept.write_bytes(b"damaged")
+    assert design("butter", order, f, kind, fs=fs, output="sos").tobytes() == want.tobytes()
+    assert design("butter", order, f, kind, fs=2 * fs, output="sos").tobytes() != want.tobytes()
+    taps = signal.firwin(31, 0.1 * fs, fs=fs, window="hamming")
+    assert design("firwin", 31, 0.1 * fs, fs=fs, window="hamming").tobytes() == taps.tobytes()

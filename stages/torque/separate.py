@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from scipy import signal
 
 from pipeline import Chunk, Stage
+from pipeline.designs import design
 from pipeline.settings import settings_record, state_record
 from pipeline.stage import Continuity
 
@@ -119,7 +119,7 @@ def separate_kernel(x, start, settings, state):
 
 def band_sos(order, f, kind, fs):
     """A Butterworth filter's normalised SOS rows (b0 b1 b2 1 a1 a2)."""
-    s = signal.butter(order, f, kind, fs=fs, output="sos")
+    s = design("butter", order, f, kind, fs=fs, output="sos")
     return np.ascontiguousarray(s / s[:, 3:4])
 
 

@@ -15,9 +15,9 @@ import math
 
 import numpy as np
 from numba import njit
-from scipy import signal
 
 from pipeline import Chunk, Stage
+from pipeline.designs import design
 from pipeline.settings import settings_record, state_record
 
 TRANSITION_REL = 0.5   # the low-pass's transition band: half its cut-off wide
@@ -39,7 +39,7 @@ TWIST_STATE = np.dtype((np.record, [
 def low_pass_taps(cutoff_hz: float, rate_hz: float) -> np.ndarray:
     """The symmetric low-pass (odd length, unit gain at DC) of cut-off ``cutoff_hz``."""
     half = int(math.ceil(HAMMING_WIDTH * rate_hz / (TRANSITION_REL * cutoff_hz) / 2))
-    taps = signal.firwin(2 * half + 1, min(cutoff_hz, 0.45 * rate_hz), fs=rate_hz, window="hamming")
+    taps = design("firwin", 2 * half + 1, min(cutoff_hz, 0.45 * rate_hz), fs=rate_hz, window="hamming")
     return taps / taps.sum()
 
 
