@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import warnings
-from multiprocessing import Pool
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -105,7 +105,7 @@ def family_rows(name: str, seeds, plain: bool = False, processes: int = 2) -> np
     """Rows (realisation, :data:`COLUMNS`) of family ``name`` over ``seeds``."""
     jobs = [(name, int(s), plain) for s in seeds]
     if processes > 1:
-        with Pool(processes) as pool:
+        with get_context("spawn").Pool(processes) as pool:   # not fork: a test process has threads
             return np.array(pool.map(realisation, jobs))
     return np.array([realisation(j) for j in jobs])
 
