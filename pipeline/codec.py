@@ -66,13 +66,8 @@ def _signed64(v: int) -> int:
     return v - (1 << 64) if v >= 1 << 63 else v
 
 
-def encode_samples(t0_ns: int, rate_hz: float, unit: str, samples: np.ndarray) -> bytes:
-    """Serialize a SampleChunk; f64, f32 and i32 arrays go to their own field."""
-    dt = samples.dtype.newbyteorder("<") if samples.dtype.byteorder == ">" else samples.dtype
-    field = _FIELD_OF_DTYPE.get(np.dtype(dt))
-    if field is None:
-        samples = samples.astype("<f8")
-        field = 4
+def _header(t0_ns: int, rate_hz: float, unit: str, field: int, n_bytes: int) -> bytes:
+    """A SampleChunk up to its samples' payload of ``n_bytes`` in ``field`` (none if 0)."""
     parts = []
     if t0_ns:
         parts.append(b"\x08" + _varint(int(t0_ns)))
@@ -81,10 +76,27 @@ def encode_samples(t0_ns: int, rate_hz: float, unit: str, samples: np.ndarray) -
     if unit:
         u = unit.encode()
         parts.append(b"\x1a" + _varint(len(u)) + u)
-    if len(samples):
-        payload = np.ascontiguousarray(samples, dtype=_SAMPLE_FIELD[field]).tobytes()
-        parts.append(bytes([field << 3 | 2]) + _varint(len(payload)) + payload)
+    if n_bytes:
+        parts.append(bytes([field << 3 | 2]) + _varint(n_bytes))
     return b"".join(parts)
+
+
+def encode_samples(t0_ns: int, rate_hz: float, unit: str, samples: np.ndarray) -> bytes:
+    """Serialize a SampleChunk; f64, f32 and i32 arrays go to their own field."""
+    return encode_sample_parts(t0_ns, rate_hz, unit, [samples])
+
+
+def encode_sample_parts(t0_ns: int, rate_hz: float, unit: str, parts: list[np.ndarray]) -> bytes:
+    """:func:`encode_samples` of the concatenation of ``parts`` (a non-empty list of arrays of
+    one dtype), the samples copied once, straight into the message."""
+    field = _FIELD_OF_DTYPE.get(parts[0].dtype)  # little-endian f64, f32 or i32 as they are
+    if field is None:
+        dt = parts[0].dtype
+        dt = dt.newbyteorder("<") if dt.byteorder == ">" else dt
+        field = _FIELD_OF_DTYPE.get(np.dtype(dt), 4)
+        parts = [np.concatenate(parts).astype(_SAMPLE_FIELD[field])]
+    parts = [np.ascontiguousarray(p) for p in parts]
+    return b"".join([_header(t0_ns, rate_hz, unit, field, sum(p.nbytes for p in parts)), *parts])
 
 
 def decode_samples(data: bytes) -> Samples:

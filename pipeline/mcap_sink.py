@@ -22,7 +22,7 @@ from mcap.writer import CompressionType, Writer
 
 from . import __version__
 from .chunk import NS_PER_S, Chunk, EventChunk, index_to_ns
-from .codec import encode_passages, encode_samples
+from .codec import encode_passages, encode_sample_parts
 from .diagnostics import DIAGNOSTIC_SCHEMA, DIAGNOSTIC_SCHEMA_NAME, DIAGNOSTICS_TOPIC, Diagnostic
 from .mcap_source import RIG_ATTACHMENT
 from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK
@@ -48,7 +48,7 @@ class _Buffer:
     origin_ns: int = 0
     dtype: np.dtype | None = None
     sequence: int = 0
-    end_ns: int | None = None   # end of the last samples handed in
+    limit: int = 0              # the index at which the message in progress ends
 
 
 class McapSink:
@@ -68,6 +68,7 @@ class McapSink:
             BLADE_PASSAGES: self._writer.register_schema(BLADE_PASSAGES, "protobuf", FILE_DESCRIPTOR_SET),
         }
         self._buffers: dict[str, _Buffer] = {}
+        self._ends: dict[str, int] = {}     # each sample topic's end, recording time (ns)
         self._diagnostics: int | None = None
         self._synced_s: int | None = None   # whole seconds of recording on disk
         self.written_ns: int | None = None  # latest recording time handed to the writer
@@ -86,6 +87,19 @@ class McapSink:
         return self._writer.register_channel(topic, "protobuf", self._schema[schema])
 
     def write(self, item: Chunk | EventChunk) -> None:
+        b = self._buffers.get(item.signal)
+        if b is not None and b.count:  # the common case: more samples of the message in progress
+            x = item.samples
+            stop = item.start + len(x)
+            if (item.start == b.start + b.count < stop < b.limit and x.dtype == b.dtype
+                    and item.rate_hz == b.rate_hz and item.unit == b.unit):
+                b.parts.append(x)
+                b.count += len(x)
+                self._ended(item, stop)
+                return
+        self._write(item)
+
+    def _write(self, item: Chunk | EventChunk) -> None:
         if self.topics is not None and item.signal not in self.topics:
             return
         if isinstance(item, EventChunk):
@@ -108,17 +122,21 @@ class McapSink:
         while len(x):
             if not b.count:
                 b.start = k
-            limit = min(b.start + cap, _second_end(b.start, b.rate_hz))
+            b.limit = limit = min(b.start + cap, _second_end(b.start, b.rate_hz))
             take = min(len(x), limit - k)
             b.parts.append(x[:take])
             b.count += take
             x, k = x[take:], k + take
             if k >= limit:
                 self._flush(b)
-        prev_end = b.end_ns
-        b.end_ns = index_to_ns(item.origin_ns, item.stop, item.rate_hz)
-        if prev_end is None or (b.end_ns - item.origin_ns) // NS_PER_S != (prev_end - item.origin_ns) // NS_PER_S:
-            self._sync(b.end_ns, item.origin_ns)  # whole seconds change only when a topic crosses one
+        self._ended(item, item.stop)
+
+    def _ended(self, item: Chunk, stop: int) -> None:
+        """``item``'s topic now ends at index ``stop``: sync when that crosses a whole second."""
+        prev_end = self._ends.get(item.signal)
+        end = self._ends[item.signal] = index_to_ns(item.origin_ns, stop, item.rate_hz)
+        if prev_end is None or (end - item.origin_ns) // NS_PER_S != (prev_end - item.origin_ns) // NS_PER_S:
+            self._sync(end, item.origin_ns)  # whole seconds change only when a topic crosses one
 
     def complete_ns(self) -> int | None:
         """Recording time up to which every sample topic being written is complete.
@@ -128,9 +146,8 @@ class McapSink:
         """
         if self.written_ns is None:
             return None
-        active = [b.end_ns for b in self._buffers.values()
-                  if b.end_ns is not None and b.end_ns >= self.written_ns - STALE_S * NS_PER_S]
-        return min(active) if active else self.written_ns
+        horizon = self.written_ns - STALE_S * NS_PER_S
+        return min((e for e in self._ends.values() if e >= horizon), default=self.written_ns)
 
     def _sync(self, t_ns: int, origin_ns: int) -> None:
         """Put everything on disk each time the topics being written complete a whole second
@@ -155,9 +172,9 @@ class McapSink:
     def _flush(self, b: _Buffer) -> None:
         if not b.count:
             return
-        x = b.parts[0] if len(b.parts) == 1 else np.concatenate(b.parts)
         t0 = index_to_ns(b.origin_ns, b.start, b.rate_hz)
-        self._writer.add_message(b.channel_id, t0, encode_samples(t0, b.rate_hz, b.unit, x), t0, b.sequence)
+        self._writer.add_message(b.channel_id, t0, encode_sample_parts(t0, b.rate_hz, b.unit, b.parts), t0,
+                                 b.sequence)
         b.sequence += 1
         b.parts, b.count = [], 0
 

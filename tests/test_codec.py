@@ -5,7 +5,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
-from pipeline.codec import CodecError, decode_passages, decode_samples, encode_passages, encode_samples
+from pipeline.codec import (CodecError, decode_passages, decode_samples, encode_passages, encode_sample_parts,
+                           encode_samples)
 from pipeline.proto import PASSAGE_FIELDS, BladePassagesMsg, SampleChunkMsg
 
 FIELD = {np.dtype("<f8"): "samples_f64", np.dtype("<f4"): "samples_f32", np.dtype("<i4"): "samples_i32"}
@@ -34,6 +35,16 @@ def test_samples_match_runtime(t0, rate, unit, x):
     if len(x):
         assert d.samples.dtype == x.dtype
     assert np.array_equal(d.samples, x, equal_nan=x.dtype.kind == "f")
+
+
+@settings(max_examples=100, deadline=None)
+@given(x=sample_arrays, cuts=st.lists(st.integers(0, 300), max_size=4), swap=st.booleans())
+def test_sample_parts_encode_as_their_concatenation(x, cuts, swap):
+    if swap:  # big-endian parts: written little-endian, as encode_samples writes them
+        x = x.astype(x.dtype.newbyteorder(">"))
+    parts = np.split(x, sorted(c for c in cuts if c <= len(x)))
+    data = encode_sample_parts(12, 1e5, "V", parts)
+    assert bytes(data) == encode_samples(12, 1e5, "V", x) == runtime_bytes(12, 1e5, "V", x.astype(x.dtype.newbyteorder("<")))
 
 
 def test_unpacked_and_split_fields_decode_like_runtime():
