@@ -3,10 +3,43 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from pipeline import Chunk, Stage
 
 from . import flags as F
+
+
+@njit(cache=True, error_model="numpy")
+def torque_kernel(twist, phase_flags, c, lock):
+    """M = c·δα (eq. 17) where every bit is clear, and the bits of ``/torque/valid``.
+
+    Parameters
+    ----------
+    twist, c : ndarray of float64
+        The twist (rad) and the stiffness (N*m/rad), sample by sample.
+    phase_flags, lock : ndarray of int32
+        The phase stage's bits and the stiffness's lock (1 while it has a reading).
+
+    Returns
+    -------
+    torque : ndarray of float64
+        N*m, NaN where any bit is set.
+    valid : ndarray of int32
+        The phase bits, NOT_LOCKED without a stiffness reading, ACQUIRING where the twist is
+        unknown for no phase bit.
+    """
+    torque = np.empty(len(twist))
+    valid = np.empty(len(twist), dtype=np.int32)
+    for k in range(len(twist)):
+        v = np.int32(phase_flags[k])
+        if not lock[k] > 0:
+            v |= F.NOT_LOCKED
+        if np.isnan(twist[k]) and (v & F.PHASE_BITS_FOR_TWIST) == 0:
+            v |= F.ACQUIRING
+        valid[k] = v
+        torque[k] = c[k] * twist[k] if v == 0 else np.nan
+    return torque, valid
 
 
 class StiffnessTorque(Stage):
@@ -23,10 +56,6 @@ class StiffnessTorque(Stage):
         self.outputs = (torque, valid)
 
     def process(self, twist: Chunk, pflags: Chunk, c: Chunk, lock: Chunk) -> list[Chunk]:
-        valid = pflags.samples.astype(np.int32)
-        valid |= np.where(lock.samples > 0, 0, F.NOT_LOCKED).astype(np.int32)
-        unknown = np.isnan(twist.samples) & ((valid & F.PHASE_BITS_FOR_TWIST) == 0)
-        valid |= np.where(unknown, F.ACQUIRING, 0).astype(np.int32)
-        torque = np.where(valid == 0, c.samples * twist.samples, np.nan)
+        torque, valid = torque_kernel(twist.samples, pflags.samples, c.samples, lock.samples)
         return [twist.derive(torque, signal=self.outputs[0], unit="N*m"),
                 twist.derive(valid, signal=self.outputs[1], unit="")]

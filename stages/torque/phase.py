@@ -61,6 +61,9 @@ PHASE_STATE = np.dtype((np.record, [
     ("pending_t", np.float64, (PENDING,)),   # their times
     ("pending_j", np.int64, (PENDING,)),     # their tooth indices
     ("ring_n", np.int64),                # teeth in the revolution ring
+    ("psi_slot", np.int64),              # ring_n mod n: the slot of the next tooth's ψ
+    ("time_slot", np.int64),             # ring_n mod (n+1): the slot of its gearbox crossing time
+    ("turbine_slot", np.int64),          # count_turbine mod (n+1): of the next turbine crossing time
     ("acquired", np.int64),              # 1 once a whole revolution is in
     ("wraps", np.int64),                 # turns of 2π added to ψ, fixed at the acquisition
     ("psi_rev", np.float64),             # ψ averaged over the last revolution, rad
@@ -168,6 +171,7 @@ def phase_kernel(x1, x2, start, settings, state, rings, tables, samples):
     o_rate = np.empty(g_stop - g_first)
     gear, turb = load(st.gearbox), load(st.turbine)  # the detectors in locals for the loop
     next_out, next_grid = first * out_period, g_first * grid + delay  # the next grid samples due
+    m_out = m_grid = 0                                                  # and their output slots
     for k in range(len(x1)):
         i = start + k
         a = x1[k]
@@ -190,9 +194,8 @@ def phase_kernel(x1, x2, start, settings, state, rings, tables, samples):
                 gear = restarted(gear, gear.seen, float(i))
                 turb = restarted(turb, turb.seen, float(i))
         if i == next_grid:  # the grid sample ``delay`` samples back
-            m = (i - delay) // grid - g_first
-            o_teeth[m], o_rate[m] = emit(st.teeth, cfg, i - delay)
-            next_grid += grid
+            o_teeth[m_grid], o_rate[m_grid] = emit(st.teeth, cfg, i - delay)
+            next_grid, m_grid = next_grid + grid, m_grid + 1
         if i == next_out:
             next_out += out_period
             f = st.held_flags
@@ -204,7 +207,7 @@ def phase_kernel(x1, x2, start, settings, state, rings, tables, samples):
                 f |= F.TWIST_RANGE
             if gear.amp < amp_min or turb.amp < amp_min:
                 f |= F.NO_CARRIER
-            m = i // out_period - first
+            m, m_out = m_out, m_out + 1
             o_flags[m] = f
             o_psi[m] = st.psi_rev if st.acquired != 0 else np.nan
             o_speed[m] = np.nan if f & F.PHASE_BITS_FOR_SPEED else st.speed

@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 
 from . import flags as F
-from .teeth import add_window, clear_pattern, corrected, push
+from .teeth import add_window, clear_pattern, corrected, push, wrap
 from .tooth_iq import tooth_phase
 from .tooth_tables import align
 
@@ -29,8 +29,8 @@ def reset_acquisition(st, bits):
     Parameters
     ----------
     st : PHASE_STATE record
-        Updated: ``count_*``, ``pending_n``, ``ring_n``, ``acquired``, ``align_*`` and
-        ``held_flags`` (ORed with ``bits``).
+        Updated: ``count_*``, ``pending_n``, ``ring_n``, the ``*_slot``s, ``acquired``,
+        ``align_*`` and ``held_flags`` (ORed with ``bits``).
     bits : int
         Flags of ``flags.py`` to hold until the next acquisition (0: none).
     """
@@ -38,6 +38,7 @@ def reset_acquisition(st, bits):
     st.count_turbine = 0
     st.pending_n = 0
     st.ring_n = 0
+    st.psi_slot = st.time_slot = st.turbine_slot = 0
     st.acquired = 0
     st.align_gearbox = -1
     st.align_turbine = -1
@@ -72,10 +73,10 @@ def _tooth(st, cfg, rings, tables, psi_raw, t1, frac):
     Parameters
     ----------
     st : PHASE_STATE record
-        Updates ``last_psi``, ``ring_n``; once a revolution is in ``acquired``, ``wraps``,
-        ``held_flags`` (at the acquisition), ``psi_rev``, ``speed``; with tables ``align_*`` and
-        ``psi_tooth``; ``prev_*``/``last_*`` of the window it ends. A slip starts a new acquisition
-    instead.
+        Updates ``last_psi``, ``ring_n``, ``psi_slot``, ``time_slot``; once a revolution is in
+        ``acquired``, ``wraps``, ``held_flags`` (at the acquisition), ``psi_rev``, ``speed``; with
+        tables ``align_*`` and ``psi_tooth``; ``prev_*``/``last_*`` of the window it ends. A slip
+        starts a new acquisition instead.
     cfg : PHASE_SETTINGS record
     rings : TOOTH_RINGS array
         Writes this tooth's ``psi`` and ``t_gearbox``.
@@ -98,10 +99,11 @@ def _tooth(st, cfg, rings, tables, psi_raw, t1, frac):
         clear_pattern(st.teeth, rings)
     st.prev_psi, st.prev_t1 = st.last_psi, st.last_t1
     st.last_psi, st.last_t1 = psi_raw, t1
-    rings[n_ring % teeth].psi = psi_raw
-    rings[n_ring % (teeth + 1)].t_gearbox = t1
+    rings[st.psi_slot].psi = psi_raw
+    rings[st.time_slot].t_gearbox = t1
     n_ring += 1
     st.ring_n = n_ring
+    st.psi_slot, st.time_slot = wrap(st.psi_slot + 1, teeth), wrap(st.time_slot + 1, teeth + 1)
     if n_ring >= teeth + 1:
         mean = 0.0
         for q in range(teeth):
@@ -112,7 +114,7 @@ def _tooth(st, cfg, rings, tables, psi_raw, t1, frac):
             st.acquired = 1
             st.held_flags = 0
         st.psi_rev = mean + 2.0 * math.pi * st.wraps
-        t_old = rings[n_ring % (teeth + 1)].t_gearbox  # the slot about to be overwritten: j − n
+        t_old = rings[st.time_slot].t_gearbox  # the slot about to be overwritten: j − n
         st.speed = 2.0 * math.pi * cfg.rate_hz / (t1 - t_old)
         n2 = st.count_turbine  # the bracket is turbine crossings n2−2, n2−1
         if len(tables) and n2 >= teeth + 1:
@@ -144,7 +146,8 @@ def _window(st, cfg, rings, samples, newest):
     Parameters
     ----------
     st : PHASE_STATE record
-        Reads ``prev_*``, ``last_*``, ``ring_n``, ``wraps``; updates ``twist_teeth``, ``teeth``.
+        Reads ``prev_*``, ``last_*``, ``ring_n``, the slots, ``wraps``; updates ``twist_teeth``,
+        ``teeth``.
     cfg : PHASE_SETTINGS record
     rings : TOOTH_RINGS array
         Updates ``fine``, ``pattern``, ``pattern_n``.
@@ -159,11 +162,12 @@ def _window(st, cfg, rings, samples, newest):
     coarse = 0.5 * (st.prev_psi + st.last_psi)
     d = tooth_phase(samples, st.prev_t1, st.last_t1, newest)
     fine = coarse if d != d else d + 2.0 * math.pi * np.round((coarse - d) / (2.0 * math.pi))
-    add_window(st.teeth, rings, w, fine, teeth, cfg.pattern_weight)
+    w_n, w_m = wrap(st.psi_slot - 2, teeth), wrap(st.time_slot - 2, teeth + 1)  # w mod n, mod n+1
+    add_window(st.teeth, rings, w, w_n, w_m, fine, teeth, cfg.pattern_weight)
     value = np.nan  # the grid's twist: none until the pattern is learnt
     st.twist_teeth = np.nan
     if _twist_ok(st, cfg):
-        psi = corrected(st.teeth, rings, w, fine, teeth)
+        psi = corrected(st.teeth, rings, w_n, fine, teeth)
         value = (psi + 2.0 * math.pi * st.wraps - cfg.psi0) / teeth
         st.twist_teeth = value if value == value else (st.psi_rev - cfg.psi0) / teeth  # the revolution's until then
     push(st.teeth, 0.5 * (st.prev_t1 + st.last_t1), value)
@@ -192,14 +196,15 @@ def turbine_crossing(st, cfg, rings, tables, samples, t, newest):
     the turbine tooth before gives a ψ_j (``_tooth``) and ends a tooth window (``_window``);
     later ones keep waiting, earlier ones (no bracket) are dropped.
 
-    Updates ``t_turbine_*``, ``count_turbine`` and ``pending_*`` of the PHASE_STATE record ``st``
-    and the ring ``rings.t_turbine``, and what ``_tooth`` and ``_window`` update (``cfg``,
-    ``tables``, ``samples``, ``newest`` as there).
+    Updates ``t_turbine_*``, ``count_turbine``, ``turbine_slot`` and ``pending_*`` of the
+    PHASE_STATE record ``st`` and the ring ``rings.t_turbine``, and what ``_tooth`` and
+    ``_window`` update (``cfg``, ``tables``, ``samples``, ``newest`` as there).
     """
     st.t_turbine_prev = st.t_turbine_last
     st.t_turbine_last = t
-    rings[st.count_turbine % (cfg.teeth + 1)].t_turbine = t
+    rings[st.turbine_slot].t_turbine = t
     st.count_turbine += 1
+    st.turbine_slot = wrap(st.turbine_slot + 1, cfg.teeth + 1)
     if st.count_turbine >= 2:
         pend_t, pend_j = st.pending_t, st.pending_j
         keep = 0

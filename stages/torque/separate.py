@@ -91,6 +91,7 @@ def separate_kernel(x, start, settings, state):
     zv0, zv1 = st.vibration_hp[0], st.vibration_hp[1]
     sc, sv = st.carrier_settle, st.vibration_settle
     settle_c, settle_v = cfg.carrier_settle, cfg.vibration_settle
+    next_vib, m = first * decim, 0  # the next input index on the vibration grid, its output
     for k in range(len(x)):
         v = x[k]
         if not np.isfinite(v):
@@ -101,10 +102,10 @@ def separate_kernel(x, start, settings, state):
         w, zp0, zp1 = sos_section(p0, p1, p2, p4, p5, zp0, zp1, v)
         w, zq0, zq1 = sos_section(q0, q1, q2, q4, q5, zq0, zq1, w)
         car[k] = np.nan if sc > 0 else c
-        i = start + k
-        if i % decim == 0:
+        if start + k == next_vib:
             w, zv0, zv1 = sos_section(v0, v1, v2, v4, v5, zv0, zv1, w)
-            vib[i // decim - first] = np.nan if sv > 0 else w
+            vib[m] = np.nan if sv > 0 else w
+            next_vib, m = next_vib + decim, m + 1
         if sc > 0:
             sc -= 1
         if sv > 0:

@@ -53,8 +53,14 @@ TEETH_SETTINGS = [
 ]
 
 
+@njit(cache=True, inline="always")
+def wrap(k, size):
+    """``k`` mod ``size`` for −size ≤ k < 2·size: a ring's slot without an integer division."""
+    return k + size if k < 0 else (k - size if k >= size else k)
+
+
 @njit(cache=True, error_model="numpy")
-def add_window(ts, rings, w, fine, teeth, weight_min):
+def add_window(ts, rings, w, w_n, w_m, fine, teeth, weight_min):
     """Window ``w``'s fine ψ into the ring, and the pattern slot of the window centred in the
     revolution that ``w`` ends updated.
 
@@ -67,6 +73,8 @@ def add_window(ts, rings, w, fine, teeth, weight_min):
         ``pattern_n`` of the centred window's slot.
     w : int
         The window (0 for the first of an acquisition).
+    w_n, w_m : int
+        ``w`` mod n and mod n+1.
     fine : float
         Its fine ψ, rad.
     teeth : int
@@ -74,27 +82,27 @@ def add_window(ts, rings, w, fine, teeth, weight_min):
         The exponential average's weight once a slot holds 1/weight_min revolutions.
     """
     n, m = teeth, teeth + 1
-    rings[w % m].fine = fine
-    if w % n == 0:   # a revolution: the running sum afresh (no drift of rounding)
+    rings[w_m].fine = fine
+    if w_n == 0:   # a revolution: the running sum afresh (no drift of rounding)
         ts.fine_sum = 0.0
         for v in range(max(0, w - n + 1), w + 1):
             ts.fine_sum += rings[v % m].fine
     else:
-        ts.fine_sum += fine - (rings[(w - n) % m].fine if w >= n else 0.0)
+        ts.fine_sum += fine - (rings[wrap(w_m + 1, m)].fine if w >= n else 0.0)   # w − n ≡ w + 1
     if w < n:
         return
     if n % 2 == 0:   # centred at w − n/2: the means ending at w and at w − 1, averaged
-        ref = (ts.fine_sum - 0.5 * fine + 0.5 * rings[(w - n) % m].fine) / n
-        c = w - n // 2
+        ref = (ts.fine_sum - 0.5 * fine + 0.5 * rings[wrap(w_m + 1, m)].fine) / n
+        back = n // 2
     else:
         ref = ts.fine_sum / n
-        c = w - (n - 1) // 2
-    q = c % n
-    slot = rings[q]
+        back = (n - 1) // 2
+    c_n, c_m = wrap(w_n - back, n), wrap(w_m - back, m)   # the centred window w − back
+    slot = rings[c_n]
     slot.pattern_n += 1
     if slot.pattern_n == PATTERN_MIN_REVOLUTIONS:
         ts.ready_slots += 1
-    step = max(1.0 / slot.pattern_n, weight_min) * (rings[c % m].fine - ref - slot.pattern)
+    step = max(1.0 / slot.pattern_n, weight_min) * (rings[c_m].fine - ref - slot.pattern)
     slot.pattern += step
     ts.pattern_sum += step
 
@@ -109,12 +117,12 @@ def clear_pattern(ts, rings):
 
 
 @njit(cache=True, error_model="numpy")
-def corrected(ts, rings, w, fine, teeth):
-    """Window ``w``'s ψ less its tooth's zero-mean pattern, once every slot holds
-    PATTERN_MIN_REVOLUTIONS revolutions (NaN before)."""
+def corrected(ts, rings, w_n, fine, teeth):
+    """The ψ of window w (``w_n`` = w mod n) less its tooth's zero-mean pattern, once every slot
+    holds PATTERN_MIN_REVOLUTIONS revolutions (NaN before)."""
     if ts.ready_slots < teeth:
         return np.nan
-    return fine - (rings[w % teeth].pattern - ts.pattern_sum / teeth)
+    return fine - (rings[w_n].pattern - ts.pattern_sum / teeth)
 
 
 @njit(cache=True, error_model="numpy")

@@ -59,22 +59,28 @@ def tooth_phase(ring, t_a, t_b, newest):
     if i1 > newest or newest - i0 >= mask or i1 - i0 < 2:
         return np.nan
     w = 2.0 * math.pi / (t_b - t_a)
-    step = cmath.exp(-1j * w)
-    e_next = cmath.exp(-1j * w * (i0 + 1 - t_a))   # E at the end of the first piece
-    e_prev = 1.0 + 0j
-    s1 = 0j
-    s2 = 0j
+    # the rotation per sample e^{−jw} and E at the end of the first piece, e^{−jw·(i0 + 1 − t_a)}
+    # (i0 + 1 − t_a > 0): cos and sin of the phases cmath.exp would see, the same bits
+    c, s = math.cos(-w), math.sin(-w)
+    er, ei = math.cos(-w * (i0 + 1 - t_a)), math.sin(-w * (i0 + 1 - t_a))
+    pr, pi_ = 1.0, 0.0                         # E at the start of the piece
+    # Σ β_k·(E_k+1 − E_k) of each carrier in real arithmetic: a real β times the complex step
+    # is the complex product less its terms β·0, which add ±0 to sums that start at +0 (the
+    # same bits)
+    r1 = m1 = r2 = m2 = 0.0
     a0, a1 = ring[i0 & mask, 0], ring[i0 & mask, 1]
-    for k in range(i0, i1):
-        b0, b1 = ring[(k + 1) & mask, 0], ring[(k + 1) & mask, 1]
-        if k == i1 - 1:
-            e_next = 1.0 + 0j  # the window's end: one whole period of the reference
-        d = e_next - e_prev
-        s1 += (b0 - a0) * d
-        s2 += (b1 - a1) * d
-        e_prev = e_next
-        e_next = e_next * step
+    for k in range(i0 + 1, i1 + 1):
+        b0, b1 = ring[k & mask, 0], ring[k & mask, 1]
+        dr, di = er - pr, ei - pi_
+        r1 += (b0 - a0) * dr
+        m1 += (b0 - a0) * di
+        r2 += (b1 - a1) * dr
+        m2 += (b1 - a1) * di
+        pr, pi_ = er, ei
+        # E·step, and at the window's end one whole period of the reference
+        er, ei = (er * c - ei * s, er * s + ei * c) if k + 1 < i1 else (1.0, 0.0)
         a0, a1 = b0, b1
+    s1, s2 = complex(r1, m1), complex(r2, m2)
     fa, fb = t_a - i0, t_b - (i1 - 1)   # the window's ends within their sample intervals
     j0, j1, j2, j3 = i0 & mask, (i0 + 1) & mask, (i1 - 1) & mask, i1 & mask
     x_a1 = ring[j0, 0] + fa * (ring[j1, 0] - ring[j0, 0])
