@@ -37,14 +37,22 @@ def test_samples_match_runtime(t0, rate, unit, x):
     assert np.array_equal(d.samples, x, equal_nan=x.dtype.kind == "f")
 
 
-@settings(max_examples=100, deadline=None)
-@given(x=sample_arrays, cuts=st.lists(st.integers(0, 300), max_size=4), swap=st.booleans())
-def test_sample_parts_encode_as_their_concatenation(x, cuts, swap):
+@settings(max_examples=200, deadline=None)
+@given(t0=st.integers(-2**63, 2**63 - 1) | st.just(0), rate=st.floats(1e-3, 1e9) | st.just(0.0),
+       unit=st.text(max_size=8), x=sample_arrays, cuts=st.lists(st.integers(0, 300), max_size=4),
+       step=st.sampled_from([1, 2]), swap=st.booleans())
+def test_sample_parts_match_runtime(t0, rate, unit, x, cuts, step, swap):
+    """The sink's path: a message of several parts (views, strided or big-endian too) is the
+    runtime's serialization of their concatenation, header defaults omitted as the runtime does."""
     if swap:  # big-endian parts: written little-endian, as encode_samples writes them
         x = x.astype(x.dtype.newbyteorder(">"))
-    parts = np.split(x, sorted(c for c in cuts if c <= len(x)))
-    data = encode_sample_parts(12, 1e5, "V", parts)
-    assert bytes(data) == encode_samples(12, 1e5, "V", x) == runtime_bytes(12, 1e5, "V", x.astype(x.dtype.newbyteorder("<")))
+    parts = [p[::step] for p in np.split(x, sorted(c for c in cuts if c <= len(x)))]
+    whole = np.concatenate(parts).astype(x.dtype.newbyteorder("<"))
+    data = encode_sample_parts(t0, rate, unit, parts)
+    assert data == runtime_bytes(t0, rate, unit, whole) == encode_samples(t0, rate, unit, whole)
+    d = decode_samples(data)
+    assert (d.t0_ns, d.rate_hz, d.unit) == (t0, rate, unit)
+    assert np.array_equal(d.samples, whole, equal_nan=x.dtype.kind == "f")
 
 
 def test_unpacked_and_split_fields_decode_like_runtime():
