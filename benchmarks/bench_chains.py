@@ -10,11 +10,12 @@ from pipeline import Pipeline
 from pipeline.mcap_sink import McapSink
 from pipeline.mcap_source import McapSource
 from pipeline.plan import plan_replay
-from pipeline.replay import replay
+from pipeline.replay import DEFAULT_CHUNK_MS, replay
 
 from .timing import Row, best_time
 
 ROOT = Path(__file__).resolve().parents[1]
+BENCH_CHUNK_MS = 100  # ms per chunk of the chain rows (a live feed's); again at replay's DEFAULT_CHUNK_MS
 DEMOS = {"torque chain (2 x 100 kHz)": ROOT / "recordings" / "torque_demo.mcap",
          "clearance chain (1 probe)": ROOT / "recordings" / "clearance_demo.mcap"}
 
@@ -35,31 +36,47 @@ def run() -> tuple[list[Row], list[str]]:
             notes.append(f"{name}: {path.name} missing, not measured")
             continue
         plan = plan_replay(path)
-        chunks = list(McapSource(path, topics=plan.inputs, chunk_ms=100))
-        n_in = sum(len(c) for c in chunks)
-        rate = sum(probe_rate(chunks, t) for t in plan.inputs)
-
-        def run_with(make_sinks):
-            sinks = make_sinks()
-            pipe = Pipeline(plan.stages(), sinks)
-            for c in chunks:
-                pipe.push(c)
-            pipe.finish()
-            for s in sinks:
-                s.close()
-
-        cases = {
-            "rotorscope": lambda: [],
-            "+ MCAP sink": lambda: [McapSink(tmp / "b.mcap", rig_text=plan.rig.text)],
-            "+ rerun sink": lambda: [_rerun_sink(tmp / "b.rrd", plan)],
-            "+ MCAP + rerun": lambda: [McapSink(tmp / "b.mcap", rig_text=plan.rig.text),
-                                       _rerun_sink(tmp / "b.rrd", plan)],
-        }
-        for impl, make in cases.items():
-            rows.append(Row("chain", name, impl, n_in, best_time(lambda: run_with(make), repeat=5, min_time=0.0), rate))
-        rows.append(Row("chain", name, "replay CLI path", n_in,
-                        best_time(lambda: replay(path, out=tmp / "r.mcap"), repeat=5, min_time=0.0), rate))
+        for chunk_ms in (BENCH_CHUNK_MS, DEFAULT_CHUNK_MS):
+            label = name if chunk_ms == BENCH_CHUNK_MS else f"{name}, {chunk_ms:g} ms chunks"
+            sinks = _CASES if chunk_ms == BENCH_CHUNK_MS else ("rotorscope", "+ MCAP sink")
+            rows += _chain_rows(label, plan, path, chunk_ms, sinks, tmp)
+        chunks = list(McapSource(path, topics=plan.inputs, chunk_ms=BENCH_CHUNK_MS))
+        rows.append(Row("chain", name, "replay CLI path", sum(len(c) for c in chunks),
+                        best_time(lambda: replay(path, out=tmp / "r.mcap"), repeat=5, min_time=0.0),
+                        _rate(chunks, plan)))
     return rows, notes
+
+
+_CASES = ("rotorscope", "+ MCAP sink", "+ rerun sink", "+ MCAP + rerun")
+
+
+def _chain_rows(name: str, plan, path: Path, chunk_ms: float, cases, tmp: Path) -> list[Row]:
+    """The chain of ``plan`` on ``path`` preloaded in ``chunk_ms`` chunks, with each sink case."""
+    chunks = list(McapSource(path, topics=plan.inputs, chunk_ms=chunk_ms))
+    n_in = sum(len(c) for c in chunks)
+    make = {
+        "rotorscope": lambda: [],
+        "+ MCAP sink": lambda: [McapSink(tmp / "b.mcap", rig_text=plan.rig.text)],
+        "+ rerun sink": lambda: [_rerun_sink(tmp / "b.rrd", plan)],
+        "+ MCAP + rerun": lambda: [McapSink(tmp / "b.mcap", rig_text=plan.rig.text),
+                                   _rerun_sink(tmp / "b.rrd", plan)],
+    }
+
+    def run_with(make_sinks):
+        sinks = make_sinks()
+        pipe = Pipeline(plan.stages(), sinks)
+        for c in chunks:
+            pipe.push(c)
+        pipe.finish()
+        for s in sinks:
+            s.close()
+
+    return [Row("chain", name, impl, n_in, best_time(lambda: run_with(make[impl]), repeat=5, min_time=0.0),
+                _rate(chunks, plan)) for impl in cases]
+
+
+def _rate(chunks, plan) -> float:
+    return sum(probe_rate(chunks, t) for t in plan.inputs)
 
 
 def probe_rate(chunks, topic: str) -> float:
