@@ -48,6 +48,7 @@ class _Buffer:
     origin_ns: int = 0
     dtype: np.dtype | None = None
     sequence: int = 0
+    end_ns: int | None = None   # end of the last samples handed in
     limit: int = 0              # the index at which the message in progress ends
 
 
@@ -68,7 +69,6 @@ class McapSink:
             BLADE_PASSAGES: self._writer.register_schema(BLADE_PASSAGES, "protobuf", FILE_DESCRIPTOR_SET),
         }
         self._buffers: dict[str, _Buffer] = {}
-        self._ends: dict[str, int] = {}     # each sample topic's end, recording time (ns)
         self._diagnostics: int | None = None
         self._synced_s: int | None = None   # whole seconds of recording on disk
         self.written_ns: int | None = None  # latest recording time handed to the writer
@@ -95,7 +95,7 @@ class McapSink:
                     and item.rate_hz == b.rate_hz and item.unit == b.unit):
                 b.parts.append(x)
                 b.count += len(x)
-                self._ended(item, stop)
+                self._ended(b, item, stop)
                 return
         self._write(item)
 
@@ -129,14 +129,15 @@ class McapSink:
             x, k = x[take:], k + take
             if k >= limit:
                 self._flush(b)
-        self._ended(item, item.stop)
+        self._ended(b, item, item.stop)
 
-    def _ended(self, item: Chunk, stop: int) -> None:
-        """``item``'s topic now ends at index ``stop``: sync when that crosses a whole second."""
-        prev_end = self._ends.get(item.signal)
-        end = self._ends[item.signal] = index_to_ns(item.origin_ns, stop, item.rate_hz)
-        if prev_end is None or (end - item.origin_ns) // NS_PER_S != (prev_end - item.origin_ns) // NS_PER_S:
-            self._sync(end, item.origin_ns)  # whole seconds change only when a topic crosses one
+    def _ended(self, b: _Buffer, item: Chunk, stop: int) -> None:
+        """``item``'s topic (buffer ``b``) now ends at index ``stop``: sync when that crosses a
+        whole second."""
+        prev_end = b.end_ns
+        b.end_ns = index_to_ns(item.origin_ns, stop, item.rate_hz)
+        if prev_end is None or (b.end_ns - item.origin_ns) // NS_PER_S != (prev_end - item.origin_ns) // NS_PER_S:
+            self._sync(b.end_ns, item.origin_ns)  # whole seconds change only when a topic crosses one
 
     def complete_ns(self) -> int | None:
         """Recording time up to which every sample topic being written is complete.
@@ -146,8 +147,9 @@ class McapSink:
         """
         if self.written_ns is None:
             return None
-        horizon = self.written_ns - STALE_S * NS_PER_S
-        return min((e for e in self._ends.values() if e >= horizon), default=self.written_ns)
+        active = [b.end_ns for b in self._buffers.values()
+                  if b.end_ns is not None and b.end_ns >= self.written_ns - STALE_S * NS_PER_S]
+        return min(active) if active else self.written_ns
 
     def _sync(self, t_ns: int, origin_ns: int) -> None:
         """Put everything on disk each time the topics being written complete a whole second
