@@ -191,7 +191,7 @@ def _varints_decode(buf):
     return out[:n]
 
 
-_VARINT_COLUMNS = {"blade", "revolution"}
+_VARINT_COLUMNS = {"blade", "revolution", "flags"}
 
 
 def encode_passages(columns: dict[str, np.ndarray]) -> bytes:
@@ -201,7 +201,7 @@ def encode_passages(columns: dict[str, np.ndarray]) -> bytes:
         col = columns.get(name)
         if col is None or not len(col):
             continue
-        if name in _VARINT_COLUMNS:
+        if name in _VARINT_COLUMNS:  # int32, int64 (two's complement) and uint32 varints
             payload = _varints_encode(np.asarray(col, dtype=np.int64)).tobytes()
         else:
             payload = np.ascontiguousarray(col, dtype=dt).tobytes()
@@ -230,7 +230,7 @@ def decode_passages(data: bytes) -> dict[str, np.ndarray]:
                 vals = _varints_decode(raw)
             except ValueError:
                 raise CodecError(f"truncated varint in {name}") from None
-            arr = vals.astype(np.int32) if name == "blade" else vals
+            arr = vals.astype(PASSAGE_FIELDS[name]) if name != "revolution" else vals
         else:
             dt = np.dtype(PASSAGE_FIELDS[name])
             if length % dt.itemsize:

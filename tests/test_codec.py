@@ -60,7 +60,7 @@ passage_columns = st.integers(0, 50).flatmap(lambda n: st.fixed_dictionaries({
     "t_ns": hnp.arrays(np.int64, n), "blade": hnp.arrays(np.int32, n),
     "revolution": hnp.arrays(np.int64, n), "code_blade": hnp.arrays(np.float64, n),
     "code_gap": hnp.arrays(np.float64, n), "delta_code": hnp.arrays(np.float64, n),
-    "clearance_mm": hnp.arrays(np.float64, n)}))
+    "clearance_mm": hnp.arrays(np.float64, n), "flags": hnp.arrays(np.uint32, n)}))
 
 
 @settings(max_examples=100, deadline=None)
@@ -73,3 +73,17 @@ def test_passages_match_runtime(cols):
     for name in PASSAGE_FIELDS:
         got = back.get(name, np.empty(0))
         assert np.array_equal(got, cols[name], equal_nan=True), name
+
+
+def test_flags_are_field_8_and_older_messages_still_decode():
+    """BladePassages.flags = 8 (uint32, packed varints) is an addition: a message of the fields
+    1-7 only (an older writer) decodes as before, without a flags column, in both codecs."""
+    cols = {"t_ns": np.array([5, 6], np.int64), "clearance_mm": np.array([0.9, 1.1]),
+            "flags": np.array([0, 2**31 + 512], np.uint32)}
+    m = BladePassagesMsg(**{k: v.tolist() for k, v in cols.items()})
+    assert encode_passages(cols) == m.SerializeToString()
+    assert BladePassagesMsg.DESCRIPTOR.fields_by_name["flags"].number == 8
+    back = decode_passages(m.SerializeToString())
+    assert back["flags"].dtype == np.uint32 and back["flags"].tolist() == cols["flags"].tolist()
+    old = BladePassagesMsg(t_ns=[5], clearance_mm=[0.9]).SerializeToString()
+    assert set(decode_passages(old)) == {"t_ns", "clearance_mm"}

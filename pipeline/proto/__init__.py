@@ -30,6 +30,7 @@ _MESSAGES = {
         ("code_gap", 5, F.TYPE_DOUBLE, True),
         ("delta_code", 6, F.TYPE_DOUBLE, True),
         ("clearance_mm", 7, F.TYPE_DOUBLE, True),
+        ("flags", 8, F.TYPE_UINT32, True),
     ],
 }
 
@@ -60,4 +61,4 @@ BladePassagesMsg = message_factory.GetMessageClass(_pool.FindMessageTypeByName(B
 
 # BladePassages column name -> numpy dtype, in field order
 PASSAGE_FIELDS = {"t_ns": "<i8", "blade": "<i4", "revolution": "<i8", "code_blade": "<f8",
-                  "code_gap": "<f8", "delta_code": "<f8", "clearance_mm": "<f8"}
+                  "code_gap": "<f8", "delta_code": "<f8", "clearance_mm": "<f8", "flags": "<u4"}
