@@ -39,6 +39,7 @@ KINDS = {
     "clipped": "samples sitting at the channel's extreme value (saturated input): delivered as NaN",
     "cannot_measure": "a chain cannot measure over a stretch (no lock, no line): its outputs there are NaN and flagged",
     "dropped": "events a chain discarded, left unnumbered or without a value (more than its limit in a second)",
+    "rig_mismatch": "a rig value the data contradict: the chain says which it used",
 }
 
 DIAGNOSTIC_SCHEMA = json.dumps({

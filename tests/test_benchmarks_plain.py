@@ -113,17 +113,16 @@ def test_blade_numbering_gives_the_same_numbers(clearance, use_opr):
     stage = copy.deepcopy(stages["BladeNumbering"])
     stage.settings["use_opr"] = use_opr
     ev = seen[stage.inputs[0]]
-    ref = [o for e in ev for o in stage.process(e)]
+    ref = [o for e in ev for o in stage.process(e)] + stage.finish()
     ref_blade = np.concatenate([r.fields["blade"] for r in ref])
     ref_index = np.concatenate([r.fields["index"] for r in ref])
     f = _events(seen, stage.inputs[0])
-    blades = int(stage.settings["blades"])
-    blade, rev, dc, keep = P.clearance.blade_numbering(f, blades, use_opr, stage.settings["blade0"])
+    p = stage.settings[0]
+    blade, rev, dc, keep = P.clearance.blade_numbering(f, int(p.blades), use_opr, float(p.blade0), int(p.rotation))
     assert np.array_equal(f["index"][keep], ref_index)
-    numbered = ref_blade >= 0
-    assert numbered.mean() > 0.99
+    assert np.all(ref_blade >= 0)   # the first ones too, once the phase or the period is known
     # without the pulse the count starts at another blade: the same numbers up to a rotation
-    shift = (blade[numbered] - ref_blade[numbered]) % blades
+    shift = (blade - ref_blade) % int(p.blades)
     assert np.all(shift == (0 if use_opr else shift[0]))
     assert np.allclose(dc, np.concatenate([r.fields["delta_code"] for r in ref]))
 
@@ -131,12 +130,26 @@ def test_blade_numbering_gives_the_same_numbers(clearance, use_opr):
 def test_clearance_estimator_gives_the_same_clearance(clearance):
     stages, seen = clearance
     f, args = P.clearance._estimator_args(stages["ClearanceEstimator"], seen)
-    y, temperature, _, _ = P.clearance.clearance_estimator(f, *args)
-    ref_y = _events(seen, "/clearance/ecs1/passages")["clearance_mm"]
+    y, temperature = P.clearance.clearance_estimator(f, *args)
+    ref_y = _events(seen, "/clearance/ecs1/uncorrected")["clearance_mm"]
     assert np.array_equal(np.isnan(y), np.isnan(ref_y)) and np.isfinite(ref_y).mean() > 0.99
     assert np.nanmax(np.abs(y - ref_y)) < 1e-6
     ref_t = _cat(seen, "/clearance/ecs1/temperature")
     assert np.allclose(temperature[:len(ref_t)], ref_t, equal_nan=True, rtol=1e-6, atol=1e-9)
+
+
+def test_neighbour_compensation_gives_the_same_clearance(clearance):
+    stages, seen = clearance
+    f, args = P.clearance._compensation_args(stages["NeighbourCompensation"], seen)
+    y, blade_y = P.clearance.neighbour_compensation(f, *args)
+    ref = _events(seen, "/clearance/ecs1/passages")   # the replay's last revolution is still held
+    n = len(ref["index"])
+    assert n > 0.99 * len(f["index"]) and np.array_equal(f["index"][:n], ref["index"])
+    # the stage interpolates the inverse kernel (cut at 1e-5) between clearances, the reference
+    # inverts the interpolated kernel: 0.01 µm apart
+    assert np.isfinite(ref["clearance_mm"]).all() and np.max(np.abs(y[:n] - ref["clearance_mm"])) < 5e-5  # mm
+    ref_mean = _events(seen, "/clearance/ecs1/blade_mean")["clearance_mm"]
+    assert np.allclose(blade_y[:len(ref_mean)], ref_mean, rtol=0, atol=5e-5, equal_nan=True)
 
 
 def test_every_reference_times_its_stage(torque, clearance):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from benchmarks.clearance_plain import plain_clearance
+from benchmarks.clearance_rotors import run
 from pipeline import Chunk, EventChunk, Pipeline
 from pipeline.cli import main
 from pipeline.results import load
@@ -21,27 +22,18 @@ from stages.clearance.chain import build
 from stages.clearance.circuit import invert_code
 from stages.clearance.detect import PassageDetector
 from stages.clearance.estimate import ClearanceEstimator
-from stages.clearance.numbering import NUMBER_SETTINGS, BladeNumbering, new_state, number_kernel
+from stages.clearance.numbering import BladeNumbering, new_state
+from stages.clearance.numbering_kernel import NUMBER_SETTINGS, learn_kernel, number_kernel
 from stages.clearance.settings import DetectSettings
 
 ROTORS = {seed: kw for seed, kw in held_out_rotors().items() if seed <= 305}  # blade passing 3.6-20 kHz, 0.5-2 MHz
 
 
 def run_chain(sim, chunk=65536):
-    """The chain over a simulated recording in memory; returns every output by signal."""
-    probe = parse_rig(sim.rig_text).probes[0]
-    s = sim.scenario
-    pipe = Pipeline(build(probe))
-    out: dict[str, list] = {}
-    for k in range(0, len(sim.code), chunk):
-        items = pipe.push(Chunk(probe.topic, k, s.rate_hz, sim.code[k:k + chunk], "code"))
-        if probe.opr_topic:
-            items += pipe.push(Chunk(probe.opr_topic, k, s.rate_hz, sim.opr[k:k + chunk], "V"))
-        for it in items:
-            out.setdefault(it.signal, []).append(it)
-    for it in pipe.finish():
-        out.setdefault(it.signal, []).append(it)
-    return probe, out
+    """The chain over a simulated recording in memory, with its attached rig; returns the probe
+    and every output by signal."""
+    out, _ = run(sim, sim.rig_text, chunk)
+    return parse_rig(sim.rig_text).probes[0], out
 
 
 def columns(items):
@@ -146,6 +138,11 @@ def _run_events(stage, cols, like: EventChunk, cuts):
     return res
 
 
+def _numbering(blades, use_opr, blade0=np.nan, rotation=0):
+    return (settings_record(NUMBER_SETTINGS, blades=blades, use_opr=use_opr, blade0=blade0, rotation=rotation).base,
+            new_state())
+
+
 def test_numbering_survives_missed_and_doubled_detections():
     period, n_blades = 80.0, 12
     pos = 1000.0 + period * np.arange(60)
@@ -154,29 +151,52 @@ def test_numbering_survives_missed_and_doubled_detections():
     extra = [pos[25] + 3.0, pos[31] + 0.5 * period]   # a doubled one and a spurious one mid-gap
     p = np.sort(np.r_[pos[keep], extra])
     nan = np.full(len(p), np.nan)
-    by_timing = settings_record(NUMBER_SETTINGS, blades=n_blades, use_opr=False, blade0=0.5)
-    blade, rev, ok = number_kernel(p, nan, nan, nan, by_timing, new_state())
+    prm, st = _numbering(n_blades, False)
+    blade, rev, ok, doubled, spurious = number_kernel(p, nan, nan, nan, nan, prm, st)
     truth = np.round((p - 1000.0) / period).astype(int)
     assert ok.sum() == len(p) - 2 and not ok[np.searchsorted(p, extra)].any()
-    assert np.all(blade[:3] == -1)  # while the blade period is measured
-    num = ok & (blade >= 0)
-    assert num.sum() == ok.sum() - 3
-    assert np.array_equal(blade[num], truth[num] % n_blades)
-    assert np.array_equal(rev[num], truth[num] // n_blades)
-    # with the once-per-revolution pulse half a pitch before blade 0
-    ref = 1000.0 - period / 2 + period * n_blades * ((p - 1000.0 + period / 2) // (period * n_blades))
-    cnt = 1 + (p - 1000.0 + period / 2) // (period * n_blades)
-    by_pulse = settings_record(NUMBER_SETTINGS, blades=n_blades, use_opr=True, blade0=0.5)
-    blade, rev, ok = number_kernel(p, ref, np.full(len(p), period * n_blades), cnt, by_pulse, new_state())
-    assert np.array_equal(blade[ok], truth[ok] % n_blades) and np.array_equal(rev[ok], truth[ok] // n_blades)
+    assert doubled.sum() == 1 and spurious.sum() == 1   # counted at the passage after each
+    assert np.array_equal(blade[ok], truth[ok] % n_blades)  # the warm-up passages too
+    assert np.array_equal(rev[ok], truth[ok] // n_blades)
     # a blade missing from every revolution, and the stream starting across the gap it leaves
     q = 1000.0 + period * np.flatnonzero(np.arange(70) % n_blades != 3)[2:]
     nan = np.full(len(q), np.nan)
-    blade, rev, ok = number_kernel(q, nan, nan, nan, by_timing, new_state())
+    prm, st = _numbering(n_blades, False)
+    blade, rev, ok, *_ = number_kernel(q, nan, nan, nan, nan, prm, st)
     steps = np.round(np.diff(q) / period).astype(int)
-    assert ok.all() and np.all(blade[:3] == -1)
-    assert np.array_equal(np.diff(blade + n_blades * rev)[3:], steps[3:])
-    assert blade[3] + n_blades * rev[3] == steps[:3].sum()  # numbered from the first blade seen
+    assert ok.all() and blade[0] == 0 and rev[0] == 0   # numbered from the first blade seen
+    assert np.array_equal(np.diff(blade + n_blades * rev), steps)
+
+
+@pytest.mark.parametrize("psi", [0.0, 0.02, 0.37, 0.5, 0.98])
+def test_pulse_phase_is_learnt_blade_0_first_after_the_pulse(psi):
+    """Pulse edges ψ pitches before a blade (any phase, one right at a blade too), passage times
+    jittered: blade 0 is the first blade after the pulse, numbered alike every revolution, the
+    passages before the first pulse too (revolution −1); the rig's opr_blade0_pitches picks
+    blade 0 and blade_rotation rotates the numbers."""
+    period, n_blades, n = 50.0, 10, 200
+    k = np.arange(n)
+    pos = 1000.0 + period * k + np.random.default_rng(1).normal(0.0, 0.01 * period, n)
+    edges = 1000.0 + period * (n_blades * np.arange(25) + 3 - psi)    # the first pulse before passage 3
+    m = np.searchsorted(edges, pos, side="right") - 1
+    seen = m >= 0
+    ref = np.where(seen, edges[np.maximum(m, 0)], np.nan)
+    count = np.where(seen, m + 1.0, np.nan)
+    t1 = np.where(m >= 1, n_blades * period, np.nan)
+    t0 = np.where(m >= 2, n_blades * period, np.nan)
+    # ψ = 0: the blade right at the pulse is the first after it or the last before it, as the
+    # data's mean phase has it; every other phase has one answer
+    offsets = (0, -1) if psi == 0.0 else (0,)
+    for blade0, rotation in ((np.nan, 0), (np.nan, 3), (psi, 0)):
+        prm, st = _numbering(n_blades, True, blade0, rotation)
+        assert learn_kernel(pos, ref, t1, t0, prm, st) > 0
+        blade, rev, ok, *_ = number_kernel(pos, ref, t1, t0, count, prm, st)
+        assert ok.all()
+        shift = (blade[3] + rotation + 1) % n_blades - 1   # the blade just after the pulse: 0 or -1
+        assert shift in offsets, (psi, blade0, rotation, blade[:12])
+        kk = k - 3 + shift
+        assert np.array_equal(blade, (kk - rotation) % n_blades)
+        assert np.array_equal(rev, kk // n_blades) and rev[0] == -1
 
 
 def test_circuit_inversion_is_the_same_on_scalars_and_arrays():
@@ -261,7 +281,9 @@ def test_calibrate_rejects_a_bench_recording(tmp_path):
     assert main(["calibrate", "clearance", str(rec), "--out", str(tmp_path / "r.toml")]) == 2
 
 
-def test_untrusted_samples_give_flagged_nan_not_garbage():
+def test_untrusted_samples_are_left_out_of_the_fits_and_flagged():
+    """300 untrusted (NaN) samples in 0.1 s: the fits leave them out, every passage keeps a
+    finite clearance, those whose fit windows held one are flagged UNTRUSTED."""
     s = ClearanceScenario(seed=341, duration_s=0.1, blades=40, pitch_mm=24.0)
     sim = simulate(s)
     code = sim.code.astype(np.float64)  # what replay delivers after the source's sample checks
@@ -270,10 +292,11 @@ def test_untrusted_samples_give_flagged_nan_not_garbage():
     probe, out = run_chain(sim)
     res = columns(out["/clearance/ecs1/passages"])
     sc = score_passages(res, sim.truth, s.blades)
-    assert sc.matched >= sc.truth - 2 and sc.slips == 0 and sc.extra == 0
-    fit_failed = (res["flags"] & F.NOT_FITTED) != 0
-    assert fit_failed.sum() > 20 and np.all(np.isnan(res["clearance_mm"][fit_failed]))
-    assert sc.rms_um <= 15.0 and abs(sc.mean_um) <= 5.0
+    assert sc.matched >= sc.truth - 1 and sc.slips == 0 and sc.extra == 0   # the first arms the detector
+    assert sc.valid == sc.matched
+    untrusted = (res["flags"] & F.UNTRUSTED) != 0
+    assert 60 < untrusted.sum() < 200   # measured: 124 of 800
+    assert sc.rms_um <= 1.2 and abs(sc.mean_um) <= 0.3, (sc.rms_um, sc.mean_um)  # measured 0.80 / +0.01
     inputs = {probe.topic: Chunk(probe.topic, 0, s.rate_hz, code[:30000], "code"),
               probe.opr_topic: Chunk(probe.opr_topic, 0, s.rate_hz, sim.opr[:30000], "V")}
     assert_chunk_invariant(lambda: build(probe), inputs)

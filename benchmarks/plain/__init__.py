@@ -15,4 +15,5 @@ from . import clearance, torque
 
 REFERENCES = {"Separate": torque.separate, "PhaseDifference": torque.phase,
               "FrequencyTracker": torque.tracker, "PassageDetector": clearance.detector,
-              "BladeNumbering": clearance.numbering, "ClearanceEstimator": clearance.estimator}
+              "BladeNumbering": clearance.numbering, "ClearanceEstimator": clearance.estimator,
+              "NeighbourCompensation": clearance.compensation}

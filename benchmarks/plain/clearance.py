@@ -1,4 +1,5 @@
-"""Plain numpy/scipy references of the clearance stages (detection, numbering, estimation)."""
+"""Plain numpy/scipy references of the clearance stages (detection, numbering, estimation,
+neighbour compensation)."""
 
 from __future__ import annotations
 
@@ -7,9 +8,9 @@ from scipy import ndimage, signal
 from scipy.interpolate import PchipInterpolator
 
 from stages.clearance import detect_kernel as DK
-from stages.clearance import flags as F
 from stages.clearance.circuit import invert_code
-from stages.clearance.numbering import PITCH_TOLERANCE
+from stages.clearance.compensate import SHIFT_MIN_BLADES, SHIFT_REVOLUTIONS
+from stages.clearance.numbering_kernel import LEARN_REVOLUTIONS, PITCH_TOLERANCE
 
 from ..chain_stages import batches
 from ..timing import best_time
@@ -134,9 +135,9 @@ def _detector_args(stage, seen):
     st = _set_up(stage, seen)
     x = _joined(stage, seen, 0)
     opr = _joined(stage, seen, 1) if len(stage.inputs) > 1 else np.empty(0)
-    p = st.settings
-    kw = dict(enter=p["enter"], leave=p["exit"], fit_blade=p["fit_blade"], fit_gap=p["fit_gap"],
-              opr_hi=p["opr_high"], opr_lo=p["opr_low"], shape_p=p["dip_p"], decim=int(p["decim"]))
+    p = st.settings[0]
+    kw = dict(enter=p.enter, leave=p.exit, fit_blade=p.fit_blade, fit_gap=p.fit_gap,
+              opr_hi=p.opr_high, opr_lo=p.opr_low, shape_p=p.dip_p, decim=int(p.decim))
     return x, opr, batches(stage, seen)[0][0].start, kw
 
 
@@ -148,27 +149,39 @@ def detector(stage, seen):
 
 # --- BladeNumbering ---------------------------------------------------------------------------
 
-def blade_numbering(f, blades, use_opr, offset):
+def blade_numbering(f, blades, use_opr, blade0=np.nan, rotation=0):
     """Blade and revolution of each detection, the keep mask, and ΔC = C̄_II − C_I (eq. 9).
 
-    With the pulse: blade = round((t − t_pulse)/T_rev·N − offset); detections more than a
-    quarter pitch off a blade position, and repeats of the previous blade, are dropped. Without
-    it: steps of round(Δt/T_blade) from the first blade, T_blade the median of the nine nearest
-    intervals (T_blade·N also stands in for the revolution period until a second pulse is seen).
+    With the pulse: ph = the pitches since the last edge (the speed at it and its change over
+    the two revolutions before it), its fractional phase φ the circular mean over the first
+    LEARN_REVOLUTIONS revolutions, blade = round(ph − φ) rotated (passages before the first edge
+    placed from it); detections more than a quarter pitch off a blade position, and repeats of
+    the previous blade, are dropped. Without it: steps of round(Δt/T_blade) from the first
+    blade, T_blade the median of the nine nearest intervals.
     """
     pos = f["index"] + f["frac"]
     gaps = np.diff(pos)
     pitch = np.concatenate(([np.nan], ndimage.median_filter(gaps, 9, mode="nearest") if len(gaps) else gaps))
-    if use_opr:  # one revolution period not yet measured (a single pulse so far): N blade pitches
-        t_rev = np.where(np.isnan(f["opr_period"]), blades * pitch, f["opr_period"])
-        ph = (pos - f["opr_ref"]) / t_rev * blades - offset
-        kk = np.floor(ph + 0.5)
-        keep = ~(np.abs(ph - kk) > PITCH_TOLERANCE)
-        have = np.isfinite(kk)
-        kk = np.where(have, kk, 0).astype(np.int64)
-        rev = np.where(have, np.nan_to_num(f["opr_count"]).astype(np.int64) - 1 + kk // blades, -1)
-        blade = np.where(have, kk % blades, -1)
-        num = np.flatnonzero(keep & have)
+    if use_opr:
+        known = np.isfinite(f["opr_ref"]) & np.isfinite(f["opr_period"])
+        first_edge = f["opr_ref"][np.isfinite(f["opr_ref"])][0]
+        t1 = np.where(np.isfinite(f["opr_period"]), f["opr_period"], f["opr_period"][known][0])
+        t0 = f["opr_period0"]
+        ref = np.where(np.isfinite(f["opr_ref"]), f["opr_ref"], first_edge)
+        count = np.where(np.isfinite(f["opr_count"]), f["opr_count"], 1.0)
+        with np.errstate(invalid="ignore"):
+            fdot = np.where(np.isfinite(t0), (1 / t1 - 1 / t0) / (0.5 * (t0 + t1)), 0.0)
+        tau = pos - ref
+        ph = (tau * (1 / t1 + 0.5 * fdot * t1) + 0.5 * fdot * tau ** 2) * blades
+        learn = ph[known][:LEARN_REVOLUTIONS * blades]
+        phi = np.angle(np.exp(2j * np.pi * learn).sum()) / (2 * np.pi) % 1.0
+        shift = int(np.floor(phi - blade0 + 0.5)) if np.isfinite(blade0) else 0
+        kk = np.floor(ph - phi + 0.5)
+        keep = np.abs(ph - phi - kk) <= PITCH_TOLERANCE
+        kk = kk.astype(np.int64) + shift
+        rev = count.astype(np.int64) - 1 + kk // blades
+        blade = (kk - rotation) % blades
+        num = np.flatnonzero(keep)
         same = np.zeros(len(pos), bool)
         same[num[1:]] = (blade[num[1:]] == blade[num[:-1]]) & (rev[num[1:]] == rev[num[:-1]])
         keep &= ~same
@@ -186,8 +199,8 @@ def blade_numbering(f, blades, use_opr, offset):
 def numbering(stage, seen):
     f, _ = _fields(stage, seen)
     f["index"] = f["index"].astype(np.float64)
-    p = stage.settings
-    args = (int(p["blades"]), bool(p["use_opr"]), float(p["blade0"]))
+    p = stage.settings[0]
+    args = (int(p.blades), bool(p.use_opr), float(p.blade0), int(p.rotation))
     return len(f["index"]), best_time(lambda: blade_numbering(f, *args), repeat=3, min_time=0.0)
 
 
@@ -202,18 +215,16 @@ def calibration_points(stage):
     return bp, np.append(coef[3], last)
 
 
-def clearance_estimator(f, cal, d, k, blades, revs, decim):
-    """Clearance per passage (Δq = mean(q_II) − q_I through the PCHIP inverse), the temperature
-    indicator a = q_II + l_II(y) averaged per ``decim`` samples, and per-blade means over blocks
-    of ``revs`` revolutions (``bincount``)."""
+def clearance_estimator(f, cal, d, k, decim):
+    """The uncorrected clearance per passage (Δq = mean(q_II) − q_I through the PCHIP inverse)
+    and the temperature indicator a = q_II + l_II(y) averaged per ``decim`` samples
+    (``bincount``)."""
     qb, qa = invert_code(f["gap_before"], d, k), invert_code(f["gap_after"], d, k)
     qgap = np.where(np.isnan(qb), qa, np.where(np.isnan(qa), qb, 0.5 * (qb + qa)))
     if cal is None:  # no calibration in the rig: no clearance
-        return np.full(len(qgap), np.nan), np.full(0, np.nan), np.full(0, np.nan), np.full(0, np.nan)
+        return np.full(len(qgap), np.nan), np.full(0, np.nan)
     inv, cal_y, cal_lii = cal
     y = inv(qgap - invert_code(f["c_blade"], d, k))
-    fit_failed = (f["flags"] & F.NOT_FITTED) != 0
-    y[fit_failed] = np.nan
     a = qgap + np.interp(y, cal_y, cal_lii)
     win = f["index"] // decim
     win -= win[0]
@@ -221,13 +232,7 @@ def clearance_estimator(f, cal, d, k, blades, revs, decim):
     cnt = np.bincount(win[fin], minlength=win[-1] + 1)
     with np.errstate(invalid="ignore"):
         temperature = np.bincount(win[fin], a[fin], minlength=win[-1] + 1) / cnt
-    num = (f["blade"] >= 0) & (f["revolution"] >= 0) & np.isfinite(y)
-    cell = (f["revolution"][num] // revs) * blades + f["blade"][num]
-    cnt = np.bincount(cell)
-    with np.errstate(invalid="ignore"):
-        blade_y = np.bincount(cell, y[num]) / cnt
-        blade_dc = np.bincount(cell, f["delta_code"][num]) / cnt
-    return y, temperature, blade_y, blade_dc
+    return y, temperature
 
 
 def _estimator_args(stage, seen):
@@ -236,10 +241,71 @@ def _estimator_args(stage, seen):
     if stage.cal is not None:
         dq, y = calibration_points(stage)
         cal = (PchipInterpolator(dq, y, extrapolate=False), stage.cal.clearance_mm, stage.cal.gap_l)
-    p = _set_up(stage, seen).settings
-    return f, (cal, p["d"], p["k"], int(p["blades"]), int(p["revs_per_block"]), int(p["decim"]))
+    p = _set_up(stage, seen).settings[0]
+    return f, (cal, float(p.d), float(p.k), int(p.decim))
 
 
 def estimator(stage, seen):
     f, args = _estimator_args(stage, seen)
     return len(f["index"]), best_time(lambda: clearance_estimator(f, *args), repeat=3, min_time=0.0)
+
+
+# --- NeighbourCompensation ------------------------------------------------------------------
+
+def neighbour_compensation(f, cal, response, blades, revs):
+    """The joint solve per revolution (:mod:`stages.clearance.compensate`) with numpy: the
+    displacements from a quadratic fit (``np.polyfit``) of the revolution's passage times, each
+    blade's averaged over SHIFT_REVOLUTIONS; their share (shift kernel) off Δq; the circulant
+    inverse of the reading kernel by FFT; clearance through the PCHIP inverse; and per-blade
+    block means (``bincount``)."""
+    inv, (ys, kernels, shifts) = cal, response
+    y = f["clearance_mm"].copy()
+    last = np.full(blades, np.nan)
+    disp = np.full(blades, np.nan)
+    numbered = np.flatnonzero(f["blade"] >= 0)
+    rev = f["revolution"][numbered]
+    for sel in np.split(numbered, np.flatnonzero(np.diff(rev)) + 1):
+        b, dq = f["blade"][sel], f["dq"][sel]
+        ok = np.isfinite(dq)
+        if not ok.any():
+            continue
+        last[b[ok]] = dq[ok]
+        mean_dq = dq[ok].mean()
+        ybar = inv(np.clip(mean_dq, inv.x[0], inv.x[-1]))
+        taps = np.array([np.interp(ybar, ys, kernels[:, j]) for j in range(kernels.shape[1])])
+        sigma = np.array([np.interp(ybar, ys, shifts[:, j]) for j in range(shifts.shape[1])])
+        if len(sel) >= SHIFT_MIN_BLADES:
+            slot = (b - b[0]) % blades
+            p = f["index"][sel] + f["frac"][sel] - (f["index"][sel[0]] + f["frac"][sel[0]])
+            c = np.polyfit(slot, p, 2)
+            dz = (p - np.polyval(c, slot)) / np.polyval(np.polyder(c), slot)
+            disp[b] = np.where(np.isnan(disp[b]), dz, disp[b] + (dz - disp[b]) / SHIFT_REVOLUTIONS)
+        u = np.where(np.isnan(last), mean_dq, last)
+        d = np.nan_to_num(disp)
+        for k, sk in enumerate(sigma, start=1):
+            u = u - mean_dq * sk * (np.roll(d, -k) - np.roll(d, k))
+        kern = np.zeros(blades)
+        kern[0] = 1.0 - 2.0 * taps.sum()
+        kern[1:len(taps) + 1] += taps
+        kern[blades - len(taps):] += taps[::-1]
+        solved = np.real(np.fft.ifft(np.fft.fft(u) / np.fft.fft(kern)))
+        y[sel[ok]] = inv(solved[b[ok]])
+    num = f["blade"] >= 0
+    cell = (f["revolution"][num] // revs - f["revolution"][num].min() // revs) * blades + f["blade"][num]
+    fin = np.isfinite(y[num])
+    with np.errstate(invalid="ignore"):
+        blade_y = np.bincount(cell[fin], y[num][fin]) / np.bincount(cell[fin])
+    return y, blade_y
+
+
+def _compensation_args(stage, seen):
+    f, _ = _fields(stage, seen)
+    dq, y = calibration_points(stage)
+    ys, _, shifts = stage.table
+    return f, (PchipInterpolator(dq, y, extrapolate=False), (ys, stage.kernels, shifts), int(stage.settings[0].blades),
+               int(stage.settings[0].revs_per_block))
+
+
+def compensation(stage, seen):
+    f, args = _compensation_args(stage, seen)
+    return len(f["index"]), best_time(lambda: neighbour_compensation(f, *args), repeat=3, min_time=0.0)

@@ -1,21 +1,25 @@
 """Blade tip clearance bench simulator: an eddy-current probe over a bladed rotor, with truth.
 
-A rotor of ``blades`` blades (pitch ``pitch_mm``, small angular pitch errors, per-blade clearance
-offsets) turns at a speed ramping from ``rpm_start`` to ``rpm_end``; the nominal clearance closes
+A rotor of ``blades`` blades (pitch ``pitch_mm``, blades off their nominal angular positions by
+``pitch_error_mm``, per-blade clearance offsets) turns at a speed ramping from ``rpm_start`` to
+``rpm_end``; the nominal clearance closes
 from ``clearance_start_mm`` towards ``clearance_end_mm`` (time constant ``closing_tau_s``) and the
 sensor temperature term ``a`` moves smoothly from ``a_start`` to ``a_end``. Every sample sums the
 inductance drop of every blade (:mod:`.eddy_sensor`), goes through the exact circuit transfer
 (seed 001, eq. 5/7), gets Gaussian noise and is rounded to an integer code of ``bits`` bits.
 
-The recording holds ``/<probe>/code`` (int32), optionally ``/opr/raw`` (V, a TTL pulse half a
-pitch before blade 0) and the truth: ``/truth/<probe>/passages`` (BladePassages: blade, revolution,
+The recording holds ``/<probe>/code`` (int32), optionally ``/opr/raw`` (V, a TTL pulse rising
+``opr_phase_pitches`` before blade 0's nominal position, drawn at random unless given) and the
+truth (blade 0 is the first blade after the pulse, in arrival order; DESIGN.md's convention): ``/truth/<probe>/passages`` (BladePassages: blade, revolution,
 clearance at the instant the blade centre passes the sensor, on the code's sample grid) and
 ``/truth/<probe>/temperature`` (``a`` at 1 kHz). The attached rig carries calibration curves
 computed from the same geometry at nominal temperature.
 
-``kind = "calibration"`` makes a calibration recording instead: all blades step through
+``kind = "calibration"`` makes a calibration recording instead: the blades step through
 ``setpoints_mm`` at nominal temperature, the set-point travelling as ``/calibration/clearance_mm``
-(NaN while the device moves); its rig has no calibration table.
+(NaN while the device moves); its rig has no calibration table. With ``fragment_blades`` > 0 only
+that many neighbouring blades carry a tip: the seed's calibration device, a rotor fragment of at
+least three blades, whose waveform shows the single blade's field along the rim.
 
 A scenario is a small TOML file of these keys (:class:`ClearanceScenario`); the same scenario and
 seed give the same recording bit for bit.
@@ -33,13 +37,19 @@ import numpy as np
 from ..chunk import EventChunk
 from ..errors import UserError
 from ..rig import dump_rig
-from .eddy_sensor import EddySensor, rotor_inductance
+from stages.clearance.response import reading_kernel, shift_kernel
+
+from .eddy_sensor import FIELDS, EddySensor, rotor_inductance
 
 CAL_GRID_MM = np.round(np.arange(0.3, 3.0001, 0.05), 4)
+RESPONSE_GRID_MM = np.round(np.arange(0.3, 3.0001, 0.1), 4)  # clearances of the model's response
+DERIVATIVE_MM = 1e-4  # step of the numerical clearance derivative of the field
 TRUTH_TEMP_RATE_HZ = 1000.0
 SETPOINT_RATE_HZ = 1000.0
 TEST_ROTORS = Path(__file__).resolve().parents[2] / "recordings" / "scenarios" / "clearance_test_rotors.toml"
 BROKEN_MM = 50.0   # a blade without its tip: out of the sensor's reach
+MIN_PER_BLADE = 3  # passages a blade needs for its mean error to count in the per-blade spread
+OFFSET_DISTRIBUTIONS = ("normal", "uniform")
 
 
 @dataclass
@@ -60,7 +70,9 @@ class ClearanceScenario:
     clearance_start_mm: float = 1.5
     clearance_end_mm: float = 1.2
     closing_tau_s: float = 0.2
-    blade_offset_mm: float = 0.04       # std of the per-blade clearance offsets
+    blade_offset_mm: float = 0.04       # per-blade clearance offsets: their std, or half their range
+    offset_distribution: str = "normal"  # of the offsets: "normal" or "uniform" (±blade_offset_mm)
+    opr_phase_pitches: float = -1.0     # the pulse rises this many pitches before blade 0; < 0: random
     broken_blades: list = field(default_factory=list)  # blades without a tip (no dip, no truth)
     a_start: float = 0.0
     a_end: float = 0.05
@@ -72,6 +84,7 @@ class ClearanceScenario:
     gaps_s: list = field(default_factory=list)   # [[start_s, length_s], ...] of lost data
     setpoints_mm: list = field(default_factory=lambda: [float(x) for x in np.round(np.arange(0.3, 3.0001, 0.1), 3)])
     dwell_s: float = 0.02               # calibration: time per set-point (first fifth: moving)
+    fragment_blades: int = 0            # calibration: only blades 0 .. this - 1 have tips (0: all)
     sensor: dict = field(default_factory=dict)   # EddySensor overrides
 
     @classmethod
@@ -93,6 +106,8 @@ class ClearanceScenario:
         s = cls(**raw)
         if s.kind not in ("bench", "calibration"):
             raise UserError(f"{source}: kind must be 'bench' or 'calibration', got {s.kind!r}")
+        if s.offset_distribution not in OFFSET_DISTRIBUTIONS:
+            raise UserError(f"{source}: offset_distribution must be one of {OFFSET_DISTRIBUTIONS}")
         for f in fields(cls):
             v = getattr(s, f.name)
             want = {"int": int, "float": (int, float), "bool": bool, "str": str,
@@ -101,6 +116,8 @@ class ClearanceScenario:
                 raise UserError(f"{source}: {f.name}: expected {f.type}, got {v!r}")
         if s.blades < 2 or s.rate_hz <= 0 or s.duration_s <= 0 or not 8 <= s.bits <= 24:
             raise UserError(f"{source}: needs blades >= 2, positive rate and duration, 8-24 bits")
+        if not (s.opr_phase_pitches < 1.0 and 0 <= s.fragment_blades <= s.blades):
+            raise UserError(f"{source}: needs opr_phase_pitches < 1 and 0 <= fragment_blades <= blades")
         try:
             EddySensor.from_dict(s.sensor)
         except (TypeError, ValueError) as e:
@@ -121,20 +138,35 @@ class ClearanceScenario:
 
 @dataclass
 class Rotor:
-    """The drawn rotor: blade angles (rad, blade b passes after b-1) and clearance offsets (mm)."""
+    """The drawn rotor: blade angles (rad, blade b passes after b-1), clearance offsets (mm), the
+    rotor angle at t = 0 and the angle at which the once-per-revolution pulse rises (rad)."""
 
     theta: np.ndarray
     offsets_mm: np.ndarray
     phi0: float
+    pulse: float
+
+    def first_after_pulse(self) -> int:
+        """The blade that passes first after the pulse (blade 0 of the truth's numbering)."""
+        return int(np.argmin((-self.theta - self.pulse) % (2 * np.pi)))
 
 
 def draw_rotor(s: ClearanceScenario) -> Rotor:
     rng = np.random.default_rng([s.seed, 1])
     b = np.arange(s.blades)
     theta = -2 * np.pi * b / s.blades + rng.normal(0, s.pitch_error_mm, s.blades) / s.radius_mm
-    offsets = rng.normal(0, s.blade_offset_mm, s.blades) if s.kind == "bench" else np.zeros(s.blades)
+    if s.kind != "bench":
+        offsets = np.zeros(s.blades)
+    elif s.offset_distribution == "uniform":
+        offsets = rng.uniform(-s.blade_offset_mm, s.blade_offset_mm, s.blades)
+    else:
+        offsets = rng.normal(0, s.blade_offset_mm, s.blades)
     offsets[np.asarray(s.broken_blades, dtype=np.int64)] = BROKEN_MM
-    return Rotor(theta, offsets, float(rng.uniform(0, 2 * np.pi)))
+    if s.kind == "calibration" and s.fragment_blades:
+        offsets[s.fragment_blades:] = BROKEN_MM
+    phi0 = float(rng.uniform(0, 2 * np.pi))
+    psi = s.opr_phase_pitches if s.opr_phase_pitches >= 0 else float(rng.uniform(0, 1))
+    return Rotor(theta, offsets, phi0, -psi * 2 * np.pi / s.blades)
 
 
 def _speed(s: ClearanceScenario):
@@ -191,12 +223,14 @@ def passages(s: ClearanceScenario, rotor: Rotor) -> dict[str, np.ndarray]:
     t, blade, phi = (np.concatenate(r) for r in (rows_t, rows_b, rows_m))
     order = np.argsort(t, kind="stable")
     t, blade, phi = t[order], blade[order], phi[order]
-    half = np.pi / n
-    rev = np.floor((phi + half) / (2 * np.pi)) - (np.floor((rotor.phi0 + half) / (2 * np.pi)) + 1)
+    # revolution k begins at the k-th pulse (0: the first after t = 0)
+    two_pi = 2 * np.pi
+    rev = np.floor((phi - rotor.pulse) / two_pi) - (np.floor((rotor.phi0 - rotor.pulse) / two_pi) + 1)
     clearance = nominal_clearance(s, t) + rotor.offsets_mm[blade]
     index = np.round(t * s.rate_hz).astype(np.int64)
     keep = (index >= 0) & (index < round(s.duration_s * s.rate_hz)) & (rotor.offsets_mm[blade] < BROKEN_MM)
-    return {"index": index[keep], "blade": blade[keep].astype(np.int32),
+    label = (blade - rotor.first_after_pulse()) % n   # blade 0: the first after the pulse
+    return {"index": index[keep], "blade": label[keep].astype(np.int32),
             "revolution": rev[keep].astype(np.int64), "clearance_mm": clearance[keep], "t_s": t[keep]}
 
 
@@ -210,16 +244,34 @@ def calibration_curves(s: ClearanceScenario) -> dict[str, list[float]]:
             "code_gap": [round(float(v), 3) for v in cii]}
 
 
+def model_response(s: ClearanceScenario) -> dict:
+    """The ``[response]`` table of the rotor from the sensor model (:mod:`stages.clearance.response`):
+    the reading kernel of the field's clearance derivative and the shift kernel of its slope along
+    the rim, at each clearance (numerical derivatives of :meth:`EddySensor.coupling`)."""
+    e, h, p = s.eddy, DERIVATIVE_MM, s.pitch_mm
+    ys = RESPONSE_GRID_MM
+    rows = [reading_kernel(lambda d, y=y: e.coupling(d * p, y + h) - e.coupling(d * p, y - h), s.blades)
+            for y in ys]
+    taps = max(len(r) for r in rows)
+    total = e.rotor_l(ys, p, s.blades, "I") - e.rotor_l(ys, p, s.blades, "II")
+    shift = [shift_kernel(lambda d, y=y: (e.coupling(d * p + h, y) - e.coupling(d * p - h, y)) * p / (2 * h),
+                          t, s.blades, taps) for y, t in zip(ys, total)]
+    return {"clearance_mm": [float(y) for y in ys], "taps": taps,
+            "kernel": [round(float(v), 9) for r in rows for v in np.pad(r, (0, taps - len(r)))],
+            "shift": [round(float(v), 9) for r in shift for v in r]}
+
+
 def rig_dict(s: ClearanceScenario) -> dict:
     e = s.eddy
     probe = {"name": s.probe, "topic": f"/{s.probe}/code", "blades": s.blades,
              "circuit_gain_codes": e.gain_codes, "ld_over_l0": e.ld_over_l0}
     if s.opr:
         probe["opr_topic"] = "/opr/raw"
-        probe["opr_blade0_pitches"] = 0.5
-    if s.kind == "bench":  # what a calibration rig gives: curves and the dip shape (seed 001)
-        probe["dip_shape_exponent"] = round(e.tail_exponent, 4)
+    if s.kind == "bench":  # what a calibration rig gives: curves, response and dip shape (seed 001)
+        if e.field == "lorentz":
+            probe["dip_shape_exponent"] = round(e.tail_exponent, 4)
         probe["calibration"] = calibration_curves(s)
+        probe["response"] = model_response(s)
     return {"clearance": {"probe": [probe]}}
 
 
@@ -246,7 +298,8 @@ def simulate(s: ClearanceScenario) -> Simulated:
     a = sensor_temperature(s, t)
     e = s.eddy
     factor = np.full(n, e.blade_factor(s.blade_temp_rise_k, s.axial_shift_mm))
-    l = rotor_inductance(phi, y, rotor.offsets_mm, rotor.theta, s.radius_mm, e.shape(), factor)
+    tip = rotor.offsets_mm < BROKEN_MM   # blades without a tip add nothing
+    l = rotor_inductance(phi, y, rotor.offsets_mm[tip], rotor.theta[tip], s.radius_mm, e.shape(), factor)
     rng = np.random.default_rng([s.seed, 2])
     c = e.code(a, l) + rng.normal(0.0, s.noise_codes, n)
     lim = 2 ** (s.bits - 1)
@@ -254,7 +307,7 @@ def simulate(s: ClearanceScenario) -> Simulated:
     opr = None
     if s.opr:
         width = 0.25 * 2 * np.pi / s.blades
-        high = ((phi + np.pi / s.blades) % (2 * np.pi)) < width
+        high = ((phi - rotor.pulse) % (2 * np.pi)) < width
         v = np.where(high, 4.9, 0.1) + rng.normal(0.0, 0.01, n)
         opr = (np.round(v * 409.6) / 409.6).astype(np.float32)    # a 12-bit ADC over 10 V
     keep = np.ones(n, bool)
@@ -318,6 +371,8 @@ class PassageScore:
     unnumbered: int
     error_mm: np.ndarray       # per matched passage (NaN where the chain gave none)
     truth_index: np.ndarray    # index into the truth of each matched passage
+    result_index: np.ndarray   # and the row of the result that matched it
+    blade_std_um: float        # std over blades of each blade's mean error (per-blade systematic error)
 
 
 def score_passages(result: dict[str, np.ndarray], truth: dict[str, np.ndarray], blades: int) -> PassageScore:
@@ -342,10 +397,13 @@ def score_passages(result: dict[str, np.ndarray], truth: dict[str, np.ndarray], 
     dr = result["revolution"][ok] - shifted
     dr0 = int(np.bincount(dr[numbered] - dr[numbered].min()).argmax() + dr[numbered].min()) if numbered.any() else 0
     slips = int(np.sum(numbered & ((off != mode) | (dr != dr0))))
+    tb = truth["blade"][j][fin]
+    per_blade = [e[tb == b].mean() for b in np.unique(tb) if np.sum(tb == b) >= MIN_PER_BLADE]
     return PassageScore(len(ti), int(ok.sum()), int((~ok).sum()),
                         float(np.sqrt(np.mean(e ** 2))) if len(e) else np.nan,
                         float(np.mean(e)) if len(e) else np.nan, float(np.max(np.abs(e))) if len(e) else np.nan,
-                        int(fin.sum()), mode, slips, int((~numbered).sum()), err, j)
+                        int(fin.sum()), mode, slips, int((~numbered).sum()), err, j, np.flatnonzero(ok),
+                        float(np.std(per_blade)) if len(per_blade) > 1 else np.nan)
 
 
 def held_out_rotors() -> dict[int, dict]:

@@ -5,8 +5,11 @@ calibration curves. Inductances are relative to ``L0``:
 
 * ``l`` = ΔL/L0, the drop of the sensor's inductance caused by the blade tips near it. One blade
   at circumferential distance ``z`` (mm) and clearance ``y`` (mm) gives
-  ``l = A·exp(-y/λ)·(1 + (z/w(y))²)^(-p)``, ``w(y) = w0 + w1·y``: the clearance term ΔL_y at
-  ``z = 0`` (position I) and the long tails that reach the neighbours. A blade heated by ΔΘ_b
+  ``l = A·exp(-y/λ)·s(z/w(y))``, ``w(y) = w0 + w1·y``: the clearance term ΔL_y at ``z = 0``
+  (position I) and the tails that reach the neighbours. The field's shape ``s`` (``s(0) = 1``) is
+  one of :data:`FIELDS`: ``lorentz`` ``(1 + u²)^-p`` (the default; long tails), ``gauss_lorentz``
+  ``(1 - β)·exp(-u²) + β·(1 + (u/r)²)^-p`` (a Gaussian core with a tail of weight β and width
+  r·w) or ``sech`` ``1/cosh(u)`` (exponential tails). A blade heated by ΔΘ_b
   couples less (its resistivity rises: ΔL_KLΘ, factor ``1 - κ·ΔΘ_b``), an axial shift ``x``
   moves the tip off the sensing element (ΔL_x, factor ``1 - c2·x² + c1·x``).
 * ``a`` = ΔL_Θ/L0, the sensor temperature term; ``d`` = L_d*/L0 of the imitator, with
@@ -33,6 +36,9 @@ from numba import njit
 
 from stages.clearance.circuit import circuit_code, ideal_circuit_code
 
+#: the field shapes s(u) of one blade, by name: their number in :meth:`EddySensor.shape`
+FIELDS = {"lorentz": 0, "gauss_lorentz": 1, "sech": 2}
+
 
 @dataclass(frozen=True)
 class EddySensor:
@@ -48,6 +54,9 @@ class EddySensor:
     blade_temp_coeff: float = 3.6e-4    # κ, 1/K
     axial_quad: float = 0.004           # c2, 1/mm²
     axial_lin: float = 0.003            # c1, 1/mm
+    field: str = "lorentz"              # the shape s(u), a key of FIELDS
+    tail_fraction: float = 0.3          # β of gauss_lorentz
+    tail_width: float = 2.0             # r of gauss_lorentz: the tail's width over the core's
 
     @property
     def amplitude(self) -> float:
@@ -60,12 +69,16 @@ class EddySensor:
         bad = sorted(set(d) - names)
         if bad:
             raise ValueError(f"unknown sensor keys {bad}; known: {sorted(names)}")
-        return cls(**{k: float(v) for k, v in d.items()})
+        if d.get("field", "lorentz") not in FIELDS:
+            raise ValueError(f"field must be one of {sorted(FIELDS)}, got {d['field']!r}")
+        return cls(**{k: v if k == "field" else float(v) for k, v in d.items()})
 
     def shape(self) -> np.ndarray:
-        """Parameters of :func:`blade_coupling` as one float64 array (for the kernels)."""
+        """Parameters of :meth:`coupling` as one float64 array (for the kernels): A, λ, w0, w1, p,
+        the field's number in FIELDS, β, r."""
         return np.array([self.amplitude, self.decay_mm, self.width_mm, self.width_per_mm,
-                         self.tail_exponent], dtype=np.float64)
+                         self.tail_exponent, FIELDS[self.field], self.tail_fraction, self.tail_width],
+                        dtype=np.float64)
 
     def blade_factor(self, blade_temp_rise_k: float = 0.0, axial_shift_mm: float = 0.0) -> float:
         """Coupling factor of heated / axially shifted blades (ΔL_KLΘ, ΔL_x)."""
@@ -75,10 +88,10 @@ class EddySensor:
 
     def coupling(self, z_mm, y_mm) -> np.ndarray:
         """ΔL/L0 of one blade at distance z (mm) and clearance y (mm), vectorised."""
-        a, lam, w0, w1, p = self.shape()
-        z, y = np.asarray(z_mm, float), np.asarray(y_mm, float)
-        w = w0 + w1 * y
-        return a * np.exp(-y / lam) * (1.0 + (z / w) ** 2) ** (-p)
+        sh = self.shape()
+        z, y = np.broadcast_arrays(np.asarray(z_mm, float), np.asarray(y_mm, float))
+        u = z / (sh[2] + sh[3] * y)
+        return sh[0] * np.exp(-y / sh[1]) * field_shape(u * u, sh)
 
     def rotor_l(self, y_mm, pitch_mm: float, blades: int, position: str, *,
                 neighbours: bool = True, factor: float = 1.0, neighbour_factor: float | None = None):
@@ -115,13 +128,26 @@ class EddySensor:
 
 
 @njit(cache=True)
+def field_shape(u2, shape):
+    """The field's shape s at ``u² = (z/w)²`` (scalar or array), ``shape`` from
+    :meth:`EddySensor.shape`."""
+    p = shape[4]
+    if shape[5] == 0:      # lorentz
+        return np.exp(-p * np.log1p(u2))
+    if shape[5] == 1:      # gauss_lorentz
+        beta, r = shape[6], shape[7]
+        return (1.0 - beta) * np.exp(-u2) + beta * np.exp(-p * np.log1p(u2 / (r * r)))
+    return 1.0 / np.cosh(np.sqrt(u2))   # sech
+
+
+@njit(cache=True)
 def rotor_inductance(phi, y_nom, a_offsets, theta, radius_mm, shape, factor):
     """l(t) of every sample: the sum over blades of :meth:`EddySensor.coupling`.
 
     ``phi``: rotor angle per sample (rad); blade b sits at ``phi + theta[b]`` and its clearance
     is ``y_nom + a_offsets[b]``; ``factor`` scales every blade (heating, axial shift).
     """
-    amp, lam, w0, w1, p = shape[0], shape[1], shape[2], shape[3], shape[4]
+    amp, lam, w0, w1 = shape[0], shape[1], shape[2], shape[3]
     n, nb = len(phi), len(theta)
     out = np.empty(n)
     two_pi = 2.0 * np.pi
@@ -131,7 +157,7 @@ def rotor_inductance(phi, y_nom, a_offsets, theta, radius_mm, shape, factor):
             ang = (phi[k] + theta[b] + np.pi) % two_pi - np.pi
             z = radius_mm * ang
             y = y_nom[k] + a_offsets[b]
-            w = w0 + w1 * y
-            s += math.exp(-y / lam - p * math.log1p((z / w) * (z / w)))
+            u = z / (w0 + w1 * y)
+            s += math.exp(-y / lam) * field_shape(u * u, shape)
         out[k] = amp * factor[k] * s
     return out

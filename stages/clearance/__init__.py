@@ -6,7 +6,7 @@ from pipeline.chains import ChainSpec
 from pipeline.rig import Calibration, ProbeRig
 from pipeline.settings import SettingsError
 
-from .settings import DetectSettings, EstimateSettings, NumberingSettings
+from .settings import DetectSettings, EstimateSettings, NumberingSettings, Response
 
 
 def _build(section):
@@ -35,7 +35,7 @@ def _calibrate(probe: ProbeRig, recording, options: dict) -> tuple[dict, str]:
 CHAIN = ChainSpec(
     name="clearance", table="clearance.probe",
     settings={"": (ProbeRig, DetectSettings, NumberingSettings, EstimateSettings),
-              "calibration": (Calibration,)},
+              "calibration": (Calibration,), "response": (Response,)},
     build=_build,
     inputs=lambda p: [(f"probe {p.name} topic", p.topic)]
     + ([(f"probe {p.name} opr_topic", p.opr_topic)] if p.opr_topic else []),

@@ -37,8 +37,9 @@ PERIOD_RESTARTS = 3        # this many intervals in a row outside them restart t
 # --- modes ------------------------------------------------------------------------------------
 ACQUIRE, IN_GAP, IN_BLADE = 0, 1, 2
 
-#: settings of :func:`detect_kernel` (from :class:`.settings.DetectSettings`)
-DETECT_SETTINGS = np.dtype([
+#: settings of :func:`detect_kernel` (from :class:`.settings.DetectSettings`; records of type
+#: np.record, whose fields read by name in Python as in numba)
+DETECT_SETTINGS = np.dtype((np.record, [
     ("enter", np.float64),       # a blade starts this fraction of D below the gap's maximum
     ("exit", np.float64),        # ... and ends this fraction of the way back to it
     ("min_span", np.float64),    # codes the input must span to arm the detection
@@ -49,11 +50,11 @@ DETECT_SETTINGS = np.dtype([
     ("use_opr", np.int64),       # 1: the probe has a once-per-revolution channel
     ("decim", np.int64),         # baseline and threshold every this many samples of the grid
     ("dip_p", np.float64),       # the dip exponent p; 0: parabola fits only
-    ("dip_table", np.float64, (SHAPE_STEPS + 1,)),  # fits.shape_table(dip_p)
-], align=True)
+    ("dip_table", np.float64, (2, SHAPE_STEPS + 1)),  # fits.shape_table(dip_p)
+]))
 
 #: state of :func:`detect_kernel`
-DETECT_STATE = np.dtype([
+DETECT_STATE = np.dtype((np.record, [
     ("mode", np.int64),              # ACQUIRE, IN_GAP or IN_BLADE
     ("region", np.int64),            # first sample of the current gap or blade
     ("ext_idx", np.int64),           # sample of the region's extreme so far
@@ -64,25 +65,32 @@ DETECT_STATE = np.dtype([
     ("period", np.float64),          # blade period, samples (0: not measured yet)
     ("rejects", np.int64),           # blade intervals in a row off the period
     ("last_pos", np.float64),        # position of the last blade (NaN: none since acquiring)
-    ("last_gap", np.float64),        # code of the last gap (NaN: none)
-    ("gap_flags", np.int64),         # flags of the last gap's fit, for the blade after it
     ("gap_whole", np.int64),         # 1: the current gap began at a blade's exit
+    ("gap_stored", np.int64),        # 1: the last whole gap waits for the blade after it to end:
+    ("gap_lo", np.int64),            # its first sample,
+    ("gap_hi", np.int64),            # the first sample after it,
+    ("gap_ext_idx", np.int64),       # its highest sample
+    ("gap_ext_val", np.float64),     # and that sample's code
     ("pending", np.int64),           # 1: a blade waits for the gap after it
     ("pend_pos", np.float64),        # the waiting blade: position (fitted, absolute index),
     ("pend_code", np.float64),       # fitted C_I,
     ("pend_gap", np.float64),        # code of the gap before it,
     ("pend_flags", np.int64),        # flags,
     ("pend_opr_ref", np.float64),    # the last once-per-revolution edge before it,
-    ("pend_opr_period", np.float64),  # the revolution period then, samples,
+    ("pend_opr_period", np.float64),  # the revolution period then (the one ending at the edge), samples,
+    ("pend_opr_period0", np.float64),  # the one before it,
     ("pend_opr_count", np.float64),  # and the edge's revolution count (NaN: no edge yet)
     ("opr_prev", np.float64),        # the previous once-per-revolution sample
     ("opr_high", np.int64),          # 1: the pulse is high (an edge was seen, not yet re-armed)
-    ("edge1", np.float64),           # the last three rising edges, newest first (NaN: none)
+    ("edge1", np.float64),           # the last four rising edges, newest first (NaN: none)
     ("edge2", np.float64),
     ("edge3", np.float64),
-    ("count1", np.int64),            # revolution counts of edge1 and edge2
+    ("edge4", np.float64),
+    ("count1", np.int64),            # their revolution counts
     ("count2", np.int64),
-], align=True)
+    ("count3", np.int64),
+    ("count4", np.int64),
+]))
 
 #: one detected blade passage
 BLADE_EVENT = np.dtype([
@@ -93,7 +101,8 @@ BLADE_EVENT = np.dtype([
     ("gap_after", np.float64),    # code of the gap after (NaN: none)
     ("flags", np.int64),          # bits of :mod:`.flags`
     ("opr_ref", np.float64),      # the last once-per-revolution edge before it (NaN: none)
-    ("opr_period", np.float64),   # the revolution period then, samples (NaN: unknown)
+    ("opr_period", np.float64),   # the period of the revolution ending at that edge, samples (NaN: unknown)
+    ("opr_period0", np.float64),  # the period of the one before (NaN: unknown)
     ("opr_count", np.float64),    # that edge's revolution count, from 1 (NaN: no edge)
 ], align=True)
 #: one gap code (position II)
@@ -102,22 +111,23 @@ GAP_EVENT = np.dtype([("index", np.int64), ("code", np.float64)], align=True)
 LEVELS = np.dtype([("index", np.int64), ("baseline", np.float64), ("threshold", np.float64)], align=True)
 
 
-def new_state() -> np.void:
-    """The detector's state before any sample."""
+def new_state() -> np.ndarray:
+    """The detector's state before any sample (one DETECT_STATE record)."""
     nan = np.nan
-    return state_record(DETECT_STATE, top=nan, bottom=nan, last_gap=nan, last_pos=nan, pend_gap=nan,
-                        edge1=nan, edge2=nan, edge3=nan)
+    return state_record(DETECT_STATE, top=nan, bottom=nan, last_pos=nan, pend_gap=nan,
+                        edge1=nan, edge2=nan, edge3=nan, edge4=nan).base
 
 
 @njit(cache=True)
-def detect_kernel(x, start, opr, jumped, prm, st, ring):
+def detect_kernel(x, start, opr, jumped, settings, state, ring):
     """Blade passages, gap codes and the detector's levels on a chunk of a code stream.
 
     At each blade's exit a parabola over ``±fit_blade·width`` samples around its lowest sample
-    gives C_I, refined by the dip-shape fit when ``dip_p`` is set; at each gap's end a parabola
-    over ``±fit_gap·length`` samples gives the code in the middle of the gap (position II). A
-    blade is emitted with the gap codes on both sides once the gap after it ends; it carries the
-    last once-per-revolution edge before it, the revolution period and the edge's count.
+    gives C_I, refined by the dip-shape fit when ``dip_p`` is set; then a parabola over
+    ``±fit_gap·length`` samples of the gap before it gives the code midway between the two
+    blades' fitted centres (position II; blades off their nominal pitch move it). A blade is
+    emitted with the gap codes on both sides once the blade after it ends; it carries the last
+    once-per-revolution edge before it, the revolution periods and the edge's count.
 
     Parameters
     ----------
@@ -130,8 +140,8 @@ def detect_kernel(x, start, opr, jumped, prm, st, ring):
     jumped : bool
         ``x`` follows a gap in the input: the waiting blade loses its gap after, and the
         detection re-acquires.
-    prm : DETECT_SETTINGS record
-    st : DETECT_STATE record
+    prm : ndarray of one DETECT_SETTINGS record
+    state : ndarray of one DETECT_STATE record
         Updated: every field.
     ring : ndarray of float64
         The last ``len(ring)`` samples (a power of two, longer than a blade and its fit), by
@@ -150,16 +160,16 @@ def detect_kernel(x, start, opr, jumped, prm, st, ring):
         The first sample whose events are not final yet (a blade in progress or waiting for
         its gap after), or -1.
     """
+    prm, st = settings[0], state[0]
     n = len(x)
-    f_in, f_out, min_span = prm["enter"], prm["exit"], prm["min_span"]
-    opr_hi, opr_lo, use_opr, decim = prm["opr_high"], prm["opr_low"], prm["use_opr"], prm["decim"]
+    f_in, f_out, min_span = prm.enter, prm.exit, prm.min_span
+    opr_hi, opr_lo, use_opr, decim = prm.opr_high, prm.opr_low, prm.use_opr, prm.decim
     mask = len(ring) - 1
     blades = np.empty(n // 2 + 2, BLADE_EVENT)
     gaps = np.empty(n // 2 + 2, GAP_EVENT)
     next_level = ((start + decim - 1) // decim) * decim
     n_levels = 0 if next_level >= start + n else (start + n - 1 - next_level) // decim + 1
     levels = np.empty(n_levels, LEVELS)
-    work = (np.empty((4, 4)), np.empty(4))
     nb = 0
     ng = 0
     nl = 0
@@ -202,21 +212,8 @@ def detect_kernel(x, start, opr, jumped, prm, st, ring):
                 nb = _lose_track(blades, nb, st, v)
                 mode, top, bottom = ACQUIRE, v, v
             elif v < ext_val - f_in * depth:  # the gap ends, a blade begins
-                gap_code = np.nan
-                gap_flags = 0
-                if st["gap_whole"]:
-                    g = gaps[ng]
-                    middle = st["last_pos"] + 0.5 * period if period > 0 else np.nan
-                    g["index"], gap_code, gap_flags = _gap_code(ring, prm, i, region, ext_idx, ext_val,
-                                                                middle)
-                    g["code"] = gap_code
-                    ng += 1
-                if st["pending"]:
-                    extra = gap_flags if gap_code == gap_code else gap_flags | F.NO_GAP_AFTER
-                    nb = _emit_blade(blades, nb, st, gap_code, extra)
-                    st["pending"] = 0
-                st["last_gap"] = gap_code
-                st["gap_flags"] = gap_flags
+                st.gap_stored = st.gap_whole
+                st.gap_lo, st.gap_hi, st.gap_ext_idx, st.gap_ext_val = region, i, ext_idx, ext_val
                 top = ext_val
                 mode, region, ext_idx, ext_val = IN_BLADE, i, i, v
         elif mode == IN_BLADE:
@@ -229,7 +226,7 @@ def detect_kernel(x, start, opr, jumped, prm, st, ring):
             elif v > ext_val + f_out * (top - ext_val):  # the blade ends, a gap begins
                 st["region"], st["ext_idx"], st["ext_val"], st["top"] = region, ext_idx, ext_val, top
                 st["depth"], st["period"] = depth, period
-                _blade_exit(ring, st, prm, i, work)
+                nb, ng = _blade_exit(ring, st, prm, i, blades, nb, gaps, ng)
                 depth, period = st["depth"], st["period"]
                 mode, region, ext_idx, ext_val = IN_GAP, i, i, v
                 st["gap_whole"] = 1
@@ -256,6 +253,35 @@ def detect_kernel(x, start, opr, jumped, prm, st, ring):
     return blades[:nb], gaps[:ng], levels[:nl], held
 
 
+@njit(cache=True)
+def detect_finish(settings, state, ring, end):
+    """The blades still open when the stream ends before sample ``end``: the one in progress,
+    if its lowest sample lies at least MIN_FIT_HALF samples before the end (its dip is whole
+    enough to fit), and the one waiting for its gap after; both without that gap.
+
+    Parameters
+    ----------
+    settings, state, ring
+        As :func:`detect_kernel`; ``state`` is updated.
+    end : int
+        The first sample after the stream.
+
+    Returns
+    -------
+    ndarray of BLADE_EVENT
+    """
+    prm, st = settings[0], state[0]
+    blades = np.empty(2, BLADE_EVENT)
+    nb = 0
+    if st.mode == IN_BLADE and st.ext_idx + MIN_FIT_HALF < end:
+        nb, _ = _blade_exit(ring, st, prm, end, blades, nb, np.empty(1, GAP_EVENT), 0)
+        st.mode = ACQUIRE
+    if st.pending:
+        nb = _emit_blade(blades, nb, st, np.nan, F.NO_GAP_AFTER)
+        st.pending = 0
+    return blades[:nb]
+
+
 @njit(cache=True, inline="always")
 def _gap_code(ring, prm, i, region, c, c_code, middle):
     """(index, code, flags) of the gap from sample ``region`` to ``i`` (its highest sample
@@ -266,54 +292,68 @@ def _gap_code(ring, prm, i, region, c, c_code, middle):
     h = max(MIN_FIT_HALF, int(prm["fit_gap"] * (i - region) + 0.5))
     if region + h <= middle <= i - 1 - h:
         cm = int(middle + 0.5)
-        code = fit_value_at(ring, cm - h, cm + h, middle)
+        code, left_out = fit_value_at(ring, cm - h, cm + h, middle)
         pos = middle
         ok = code == code
     else:
         lo = max(c - h, region, i - len(ring) + 1)
         hi = min(c + h, i - 1)
-        ok, pos, code, _ = fit_extremum(ring, lo, hi, c, c_code, -1.0)
-    flags = 0
+        ok, pos, code, _, left_out = fit_extremum(ring, lo, hi, c, c_code, -1.0)
+    flags = F.UNTRUSTED if left_out else 0
     if not ok:
-        flags = F.GAP_FIT
+        flags |= F.GAP_FIT
         pos, code = float(c), c_code
     return math.floor(pos + 0.5), code, flags
 
 
 @njit(cache=True, inline="always")
-def _blade_exit(ring, st, prm, i, work):
-    """The blade that ends before sample ``i``: its fitted C_I and position wait (``pending``)
-    for the gap after it; the dip depth D and the blade period follow it."""
+def _blade_exit(ring, st, prm, i, blades, nb, gaps, ng):
+    """The blade that ends before sample ``i``: its fitted C_I and position, then the code of the
+    gap before it (midway between the waiting blade and this one), with which the waiting blade
+    is emitted; this one waits (``pending``) for the gap after it. The dip depth D and the blade
+    period follow it. Returns the new numbers of blades and gaps."""
     c = st["ext_idx"]
     width = i - st["region"]
     h = max(MIN_FIT_HALF, int(prm["fit_blade"] * width + 0.5))
     lo = max(c - h, st["region"], i - len(ring) + 1)
     hi = min(c + h, i)
-    ok, pos, code, curvature = fit_extremum(ring, lo, hi, c, st["ext_val"], 1.0)
+    ok, pos, code, curvature, left_out = fit_extremum(ring, lo, hi, c, st["ext_val"], 1.0)
     if ok and prm["dip_p"] > 0.0:
         hd = max(DIP_FIT_MIN_HALF, int(DIP_FIT_FRACTION * width + 0.5))
         ok2, pos2, code2 = fit_dip(ring, max(c - hd, st["region"], i - len(ring) + 1), min(c + hd, i),
-                                   (pos, code, curvature), st["top"], prm["dip_p"], prm["dip_table"], work)
+                                   (pos, code, curvature), st["top"], prm["dip_p"], prm["dip_table"])
         near = abs(pos2 - pos) < DIP_FIT_MAX_SHIFT
         if ok2 and near and abs(code2 - code) < DIP_FIT_MAX_CHANGE * (st["top"] - code):
             pos, code = pos2, code2
-    flags = st["gap_flags"]
+    gap_code, gap_flags = np.nan, 0
+    if st.gap_stored and st.pending:
+        g = gaps[ng]
+        g["index"], gap_code, gap_flags = _gap_code(ring, prm, st.gap_hi, st.gap_lo, st.gap_ext_idx,
+                                                    st.gap_ext_val, 0.5 * (st.pend_pos + pos))
+        g["code"] = gap_code
+        ng += 1
+    st.gap_stored = 0
+    if st.pending:
+        nb = _emit_blade(blades, nb, st, gap_code, gap_flags if gap_code == gap_code else F.NO_GAP_AFTER)
+    flags = gap_flags | (F.UNTRUSTED if left_out else 0)
     if not ok:
         flags |= F.BLADE_FIT
-    if st["last_gap"] != st["last_gap"]:
+    if gap_code != gap_code:
         flags |= F.NO_GAP_BEFORE
     st["pend_code"] = code
     st["pend_pos"] = pos
-    st["pend_gap"] = st["last_gap"]
+    st["pend_gap"] = gap_code
     st["pend_flags"] = flags
-    # the last once-per-revolution edge before the blade
-    if st["edge1"] == st["edge1"] and st["edge1"] <= pos:
-        ref, t_rev, count = st["edge1"], st["edge1"] - st["edge2"], float(st["count1"])
-    elif st["edge2"] == st["edge2"]:
-        ref, t_rev, count = st["edge2"], st["edge2"] - st["edge3"], float(st["count2"])
-    else:
-        ref, t_rev, count = np.nan, np.nan, np.nan
-    st["pend_opr_ref"], st["pend_opr_period"], st["pend_opr_count"] = ref, t_rev, count
+    # the last once-per-revolution edge before the blade, and the periods of the two
+    # revolutions ending at it (per revolution where edges were lost)
+    e1, e2, e3, e4 = st["edge1"], st["edge2"], st["edge3"], st["edge4"]
+    c1, c2, c3, c4 = st["count1"], st["count2"], st["count3"], st["count4"]
+    if not (e1 == e1 and e1 <= pos):
+        e1, e2, e3, c1, c2, c3 = e2, e3, e4, c2, c3, c4
+    st["pend_opr_ref"] = e1
+    st["pend_opr_count"] = float(c1) if e1 == e1 else np.nan
+    st["pend_opr_period"] = (e1 - e2) / (c1 - c2) if e2 == e2 else np.nan
+    st["pend_opr_period0"] = (e2 - e3) / (c2 - c3) if e3 == e3 else np.nan
     st["pending"] = 1
     if ok:
         st["depth"] += DEPTH_GAIN * (st["top"] - code - st["depth"])
@@ -328,6 +368,7 @@ def _blade_exit(ring, st, prm, i, work):
                 st["period"] = dt
                 st["rejects"] = 0
     st["last_pos"] = pos
+    return nb, ng
 
 
 @njit(cache=True)
@@ -344,9 +385,10 @@ def _opr_edge(st, prm, o, prev, i):
         pos = i - 1 + (mid - prev) / (o - prev) if prev < mid else float(i)
         count = 1
         if st["edge1"] == st["edge1"] and st["edge2"] == st["edge2"]:
-            count = max(1, math.floor((pos - st["edge1"]) / (st["edge1"] - st["edge2"]) + 0.5))
-        st["edge3"], st["edge2"], st["edge1"] = st["edge2"], st["edge1"], pos
-        st["count2"] = st["count1"]
+            period = (st["edge1"] - st["edge2"]) / (st["count1"] - st["count2"])
+            count = max(1, math.floor((pos - st["edge1"]) / period + 0.5))
+        st["edge4"], st["edge3"], st["edge2"], st["edge1"] = st["edge3"], st["edge2"], st["edge1"], pos
+        st["count4"], st["count3"], st["count2"] = st["count3"], st["count2"], st["count1"]
         st["count1"] = (st["count2"] if st["edge2"] == st["edge2"] else 0) + count
         st["opr_high"] = 1
     elif st["opr_high"] == 1 and o < prm["opr_low"]:
@@ -363,7 +405,7 @@ def _lose_track(blades, nb, st, v):
     st["mode"] = ACQUIRE
     st["top"] = v
     st["bottom"] = v
-    st["last_gap"] = np.nan
+    st.gap_stored = 0
     st["last_pos"] = np.nan
     return nb
 
@@ -382,5 +424,6 @@ def _emit_blade(blades, nb, st, gap_after, extra_flags):
     b["flags"] = st["pend_flags"] | extra_flags
     b["opr_ref"] = st["pend_opr_ref"]
     b["opr_period"] = st["pend_opr_period"]
+    b["opr_period0"] = st["pend_opr_period0"]
     b["opr_count"] = st["pend_opr_count"]
     return nb + 1

@@ -6,7 +6,8 @@ fraction of the depth), so the blade extreme is refined by a fit of the sensor's
 ``B − A·(1 + ((t − t0)/W)²)^-p`` once the probe's exponent ``p`` is known.
 
 Every fit reads a window ``ring[lo..hi]`` of absolute sample indices from the detector's ring
-buffer (its length a power of two: sample ``j`` sits at ``j & (len(ring) − 1)``).
+buffer (its length a power of two: sample ``j`` sits at ``j & (len(ring) − 1)``); untrusted
+samples (NaN, from the source's checks) are left out of the sums.
 """
 
 from __future__ import annotations
@@ -32,11 +33,12 @@ VERTEX_MARGIN = 0.5           # a vertex further than this outside its window is
 
 
 def shape_table(p: float) -> np.ndarray:
-    """(1 + u)^-p on SHAPE_STEPS + 1 points of u in [0, SHAPE_U_MAX]; zeros when p is 0 (no
-    shape fit)."""
+    """(1 + u)^-p and its derivative's (1 + u)^-(p + 1) on SHAPE_STEPS + 1 points of u in
+    [0, SHAPE_U_MAX], as rows; zeros when p is 0 (no shape fit)."""
     if p <= 0:
-        return np.zeros(SHAPE_STEPS + 1)
-    return (1.0 + np.linspace(0.0, SHAPE_U_MAX, SHAPE_STEPS + 1)) ** -p
+        return np.zeros((2, SHAPE_STEPS + 1))
+    q = 1.0 + np.linspace(0.0, SHAPE_U_MAX, SHAPE_STEPS + 1)
+    return np.stack([q ** -p, q ** -(p + 1.0)])
 
 
 @njit(cache=True)
@@ -61,6 +63,8 @@ def fit_parabola(ring, lo, hi, c):
         Offset of the vertex from ``c``.
     value : float
         The parabola at its vertex.
+    left_out : int
+        Untrusted (NaN) samples of the window left out.
     """
     mask = len(ring) - 1
     s0 = s1 = s2 = s3 = s4 = 0.0
@@ -68,6 +72,8 @@ def fit_parabola(ring, lo, hi, c):
     for j in range(lo, hi + 1):
         t = float(j - c)
         v = ring[j & mask]
+        if v != v:
+            continue
         t2 = t * t
         s0 += 1.0
         s1 += t
@@ -79,15 +85,16 @@ def fit_parabola(ring, lo, hi, c):
         y2 += v * t2
     # normal equations [s4 s3 s2; s3 s2 s1; s2 s1 s0] [A B C] = [y2 y1 y0], by Cramer's rule
     det = s4 * (s2 * s0 - s1 * s1) - s3 * (s3 * s0 - s1 * s2) + s2 * (s3 * s1 - s2 * s2)
+    left_out = hi + 1 - lo - int(s0)
     if s0 < 3 or det == 0.0:
-        return 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, left_out
     a = (y2 * (s2 * s0 - s1 * s1) - s3 * (y1 * s0 - s1 * y0) + s2 * (y1 * s1 - s2 * y0)) / det
     b = (s4 * (y1 * s0 - s1 * y0) - y2 * (s3 * s0 - s1 * s2) + s2 * (s3 * y0 - y1 * s2)) / det
     cc = (s4 * (s2 * y0 - y1 * s1) - s3 * (s3 * y0 - y1 * s2) + y2 * (s3 * s1 - s2 * s2)) / det
     if a == 0.0:
-        return 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, left_out
     tv = -b / (2.0 * a)
-    return a, tv, cc - b * b / (4.0 * a)
+    return a, tv, cc - b * b / (4.0 * a), left_out
 
 
 @njit(cache=True)
@@ -103,13 +110,15 @@ def fit_value_at(ring, lo, hi, t):
 
     Returns
     -------
-    float
+    value : float
         The parabola at ``t``; NaN when the fit failed.
+    left_out : int
+        Untrusted samples of the window left out.
     """
-    a, tv, val = fit_parabola(ring, lo, hi, t)
+    a, tv, val, left_out = fit_parabola(ring, lo, hi, t)
     if a == 0.0:
-        return np.nan
-    return val + a * tv * tv
+        return np.nan, left_out
+    return val + a * tv * tv, left_out
 
 
 @njit(cache=True)
@@ -134,46 +143,51 @@ def fit_extremum(ring, lo, hi, c, sample, sign):
         window by more than VERTEX_MARGIN (then the sample is returned).
     position, value, curvature : float
         The vertex (absolute index), its value and the parabola's ``A``.
+    left_out : int
+        Untrusted samples of the window left out.
     """
-    a, tv, val = fit_parabola(ring, lo, hi, c)
+    a, tv, val, left_out = fit_parabola(ring, lo, hi, c)
     if a * sign > 0.0 and c + tv >= lo - VERTEX_MARGIN and c + tv <= hi + VERTEX_MARGIN:
-        return True, c + tv, val, a
-    return False, float(c), sample, a
+        return True, c + tv, val, a, left_out
+    return False, float(c), sample, a, left_out
+
+
+@njit(cache=True, inline="always")
+def solve_normal4(s00, s01, s02, s03, s11, s12, s13, s22, s23, s33, r0, r1, r2, r3):
+    """Solve the symmetric positive definite 4 × 4 system ``S·x = r`` (the upper triangle
+    given) by Cholesky, unrolled; returns (ok, x0, x1, x2, x3), ok False when S is not
+    positive definite."""
+    if s00 <= 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0
+    l00 = math.sqrt(s00)
+    l10, l20, l30 = s01 / l00, s02 / l00, s03 / l00
+    d1 = s11 - l10 * l10
+    if d1 <= 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0
+    l11 = math.sqrt(d1)
+    l21, l31 = (s12 - l20 * l10) / l11, (s13 - l30 * l10) / l11
+    d2 = s22 - l20 * l20 - l21 * l21
+    if d2 <= 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0
+    l22 = math.sqrt(d2)
+    l32 = (s23 - l30 * l20 - l31 * l21) / l22
+    d3 = s33 - l30 * l30 - l31 * l31 - l32 * l32
+    if d3 <= 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0
+    l33 = math.sqrt(d3)
+    y0 = r0 / l00
+    y1 = (r1 - l10 * y0) / l11
+    y2 = (r2 - l20 * y0 - l21 * y1) / l22
+    y3 = (r3 - l30 * y0 - l31 * y1 - l32 * y2) / l33
+    x3 = y3 / l33
+    x2 = (y2 - l32 * x3) / l22
+    x1 = (y1 - l21 * x2 - l31 * x3) / l11
+    x0 = (y0 - l10 * x1 - l20 * x2 - l30 * x3) / l00
+    return True, x0, x1, x2, x3
 
 
 @njit(cache=True)
-def solve_in_place(m, r):
-    """Solve ``m·x = r`` by Gaussian elimination with partial pivoting (small systems).
-
-    ``m`` is overwritten; ``x`` replaces ``r``. Returns False when ``m`` is singular.
-    """
-    n = len(r)
-    for col in range(n):
-        piv = col
-        for row in range(col + 1, n):
-            if abs(m[row, col]) > abs(m[piv, col]):
-                piv = row
-        if m[piv, col] == 0.0:
-            return False
-        if piv != col:
-            for k in range(n):
-                m[col, k], m[piv, k] = m[piv, k], m[col, k]
-            r[col], r[piv] = r[piv], r[col]
-        for row in range(col + 1, n):
-            f = m[row, col] / m[col, col]
-            for k in range(col, n):
-                m[row, k] -= f * m[col, k]
-            r[row] -= f * r[col]
-    for row in range(n - 1, -1, -1):
-        acc = r[row]
-        for k in range(row + 1, n):
-            acc -= m[row, k] * r[k]
-        r[row] = acc / m[row, row]
-    return True
-
-
-@njit(cache=True)
-def fit_dip(ring, lo, hi, vertex, base, p, tab, work):
+def fit_dip(ring, lo, hi, vertex, base, p, tab):
     """Least-squares fit of the dip shape ``B − A·(1 + ((t − t0)/W)²)^-p`` over ring[lo..hi].
 
     Gauss-Newton over (B, A, t0, W) from a parabola's vertex, at most SHAPE_FIT_ITERATIONS
@@ -190,9 +204,7 @@ def fit_dip(ring, lo, hi, vertex, base, p, tab, work):
     p : float
         The probe's dip exponent (> 0).
     tab : ndarray
-        :func:`shape_table` of ``p``.
-    work : tuple of ndarray
-        Scratch: (4, 4) and (4,) arrays for the normal equations and their right-hand side.
+        :func:`shape_table` of ``p`` (two rows).
 
     Returns
     -------
@@ -206,28 +218,35 @@ def fit_dip(ring, lo, hi, vertex, base, p, tab, work):
     """
     t0, bottom, curvature = vertex
     inv_step = SHAPE_STEPS / SHAPE_U_MAX
-    m, r = work
     b = base
     a = base - bottom
     if a <= 0.0 or curvature <= 0.0 or hi - lo < SHAPE_FIT_MIN_SPAN:
         return False, t0, bottom
     mask = len(ring) - 1
     w = math.sqrt(a * p / curvature)
+    shape, slope = tab[0], tab[1]
     for _ in range(SHAPE_FIT_ITERATIONS):
         s00 = s01 = s02 = s03 = s11 = s12 = s13 = s22 = s23 = s33 = 0.0
         r0 = r1 = r2 = r3 = 0.0
+        inv_w = 1.0 / w
+        scale = 2.0 * p * a * inv_w
         for j in range(lo, hi + 1):
-            v = (j - t0) / w
+            x = ring[j & mask]
+            if x != x:
+                continue
+            v = (j - t0) * inv_w
             u = v * v
-            q = 1.0 + u
             if u < SHAPE_U_MAX:
-                x = u * inv_step
-                k = int(x)
-                sh = tab[k] + (x - k) * (tab[k + 1] - tab[k])
+                ux = u * inv_step
+                k = int(ux)
+                f = ux - k
+                sh = shape[k] + f * (shape[k + 1] - shape[k])
+                sl = slope[k] + f * (slope[k + 1] - slope[k])
             else:
-                sh = math.exp(-p * math.log(q))
-            g = a * 2.0 * p * v * sh / q / w
-            e = ring[j & mask] - (b - a * sh)
+                sh = math.exp(-p * math.log1p(u))
+                sl = sh / (1.0 + u)
+            g = scale * v * sl
+            e = x - (b - a * sh)
             j1, j2, j3 = -sh, -g, -g * v
             s00 += 1.0
             s01 += j1
@@ -243,19 +262,16 @@ def fit_dip(ring, lo, hi, vertex, base, p, tab, work):
             r1 += j1 * e
             r2 += j2 * e
             r3 += j3 * e
-        m[0, 0], m[0, 1], m[0, 2], m[0, 3] = s00, s01, s02, s03
-        m[1, 0], m[1, 1], m[1, 2], m[1, 3] = s01, s11, s12, s13
-        m[2, 0], m[2, 1], m[2, 2], m[2, 3] = s02, s12, s22, s23
-        m[3, 0], m[3, 1], m[3, 2], m[3, 3] = s03, s13, s23, s33
-        r[0], r[1], r[2], r[3] = r0, r1, r2, r3
-        if not solve_in_place(m, r):
+        ok, db, da, dt, dw = solve_normal4(s00, s01, s02, s03, s11, s12, s13, s22, s23, s33, r0, r1, r2, r3)
+        if not ok:
             return False, t0, bottom
-        b += r[0]
-        a += r[1]
-        t0 += r[2]
-        w += r[3]
+        b += db
+        a += da
+        t0 += dt
+        w += dw
         if not (a > 0.0 and w > 0.0 and t0 >= lo - SHAPE_FIT_MARGIN and t0 <= hi + SHAPE_FIT_MARGIN):
             return False, t0, bottom
-        if abs(r[0] - r[1]) < SHAPE_FIT_TOL_CODE and abs(r[2]) < SHAPE_FIT_TOL_POS:
+        if abs(db - da) < SHAPE_FIT_TOL_CODE and abs(dt) < SHAPE_FIT_TOL_POS:
             break
     return True, t0, b - a
+

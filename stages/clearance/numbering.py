@@ -1,4 +1,5 @@
-"""Stage: blade numbers, revolutions and the code difference ΔC = C̄_II - C_I (seed 001 eq. 9)."""
+"""Stage: blade numbers, revolutions and the code difference ΔC = C̄_II - C_I (seed 001 eq. 9),
+over the kernels of :mod:`.numbering_kernel`."""
 
 from __future__ import annotations
 
@@ -6,156 +7,49 @@ import math
 
 import numpy as np
 
-from pipeline import _numba_cache  # noqa: F401  (before numba)
-from numba import njit
-
 from pipeline import EventChunk, Stage
+from pipeline.chunk import index_to_ns
+from pipeline.diagnostics import Diagnostic
 from pipeline.rig import ProbeRig
 from pipeline.settings import settings_record, state_record
 
 from . import flags as F
+from .numbering_kernel import (LEARN_REVOLUTIONS, NUMBER_SETTINGS, NUMBER_STATE, WARMUP, learn_kernel,
+                               number_kernel)
 from .settings import NumberingSettings
 
-WARMUP = 4              # passages whose three intervals give the first blade period (their median)
-PITCH_TOLERANCE = 0.25  # a passage further than this (pitches) off the blade positions is spurious
-RESTART_AFTER = 3       # this many spurious steps in a row mean the period itself was wrong
-
-#: settings of :func:`number_kernel` (from the rig and :class:`.settings.NumberingSettings`)
-NUMBER_SETTINGS = np.dtype([
-    ("blades", np.int64),      # N, blades on the rotor
-    ("use_opr", np.int64),     # 1: number from the once-per-revolution pulse (else from timing)
-    ("blade0", np.float64),    # blade 0 passes this many pitches after the pulse
-], align=True)
-
-#: state of :func:`number_kernel`
-NUMBER_STATE = np.dtype([
-    ("seen", np.int64),                     # passages seen, up to WARMUP
-    ("first", np.float64, (WARMUP,)),       # positions of the first WARMUP passages
-    ("last_pos", np.float64),               # position of the last passage kept
-    ("period", np.float64),                 # T_blade, samples (0: not measured yet)
-    ("blade", np.int64),                    # blade and revolution of the last numbered passage
-    ("revolution", np.int64),               # (-1: none yet)
-    ("off_pitch", np.int64),                # spurious steps lately, in halves: +2 each, -1 per good step
-], align=True)
+HOLD_REVOLUTIONS = 8     # passages held while the pulse phase is learnt: at most this many revolutions'
+PHASE_TOLERANCE = 0.1    # pitches: a rig's opr_blade0_pitches further than this from the data's is reported
+#: the detector's columns the numbering reads and passes on
+COLUMNS = ("index", "frac", "code_blade", "gap_mean", "gap_before", "gap_after", "flags", "opr_ref",
+           "opr_period", "opr_period0", "opr_count")
 
 
-def number_settings(probe: ProbeRig) -> np.void:
-    """The kernel's settings record of ``probe``."""
+def number_settings(probe: ProbeRig) -> np.ndarray:
+    """The kernels' settings (one NUMBER_SETTINGS record) of ``probe``."""
+    s = probe.setting(NumberingSettings)
     return settings_record(NUMBER_SETTINGS, blades=probe.blades, use_opr=probe.opr_topic is not None,
-                           blade0=probe.setting(NumberingSettings).opr_blade0_pitches)
+                           blade0=np.nan if s.opr_blade0_pitches is None else s.opr_blade0_pitches,
+                           rotation=s.blade_rotation).base
 
 
-def new_state() -> np.void:
-    """The numbering's state before any passage."""
-    return state_record(NUMBER_STATE, first=np.nan, last_pos=np.nan, blade=-1, revolution=-1)
-
-
-@njit(cache=True)
-def number_kernel(pos, opr_ref, opr_period, opr_count, prm, st):
-    """Blade number and revolution of each passage, and whether to keep it.
-
-    With the once-per-revolution pulse: blade = round((t − t_opr)/T_rev·N − blade0) (a missed
-    or doubled detection cannot shift the others). Without it: the first blade seen is blade 0
-    and each passage advances by round(Δt/T_blade), so a missed passage or a gap in the input
-    skips the right number of blades. T_blade starts as the median of the first three intervals
-    (the first WARMUP − 1 passages stay unnumbered) and is then averaged over about a
-    revolution.
-
-    Parameters
-    ----------
-    pos : ndarray of float64
-        Fitted passage positions, samples of the global grid, increasing.
-    opr_ref, opr_period, opr_count : ndarray of float64
-        The last once-per-revolution edge before each passage, the revolution period then and
-        the edge's revolution count from 1 (NaN: none); read only if ``prm["use_opr"]``.
-    prm : NUMBER_SETTINGS record
-    st : NUMBER_STATE record
-        Updated: every field.
-
-    Returns
-    -------
-    blade : ndarray of int32
-        Blade number (−1: unnumbered).
-    revolution : ndarray of int64
-        Revolution (−1: unnumbered).
-    keep : ndarray of bool
-        False for a doubled or spurious detection (one more than PITCH_TOLERANCE off the blade
-        positions, or a repeat of the previous blade).
-    """
-    blades = prm["blades"]
-    n = len(pos)
-    blade = np.full(n, -1, dtype=np.int32)
-    rev = np.full(n, -1, dtype=np.int64)
-    keep = np.ones(n, dtype=np.bool_)
-    for e in range(n):
-        p = pos[e]
-        seen = st["seen"]
-        k = 0
-        if seen < WARMUP:
-            st["first"][seen] = p
-            st["seen"] = seen + 1
-            if seen + 1 == WARMUP:
-                first = st["first"]
-                d1, d2, d3 = first[1] - first[0], first[2] - first[1], first[3] - first[2]
-                st["period"] = max(min(d1, d2), min(max(d1, d2), d3))  # the median
-                for d in (d1, d2, d3):
-                    k += int(math.floor(d / st["period"] + 0.5))
-                st["last_pos"] = p
-            elif not prm["use_opr"]:
-                continue
-        else:
-            dt = p - st["last_pos"]
-            ratio = dt / st["period"]
-            k = int(math.floor(ratio + 0.5))
-            if abs(ratio - k) > PITCH_TOLERANCE:
-                # far from a whole number of pitches: a spurious detection (dropped), unless such
-                # steps keep coming: then the period itself was wrong (it started on a missed or
-                # doubled passage)
-                st["off_pitch"] += 2
-                if st["off_pitch"] < 2 * RESTART_AFTER:
-                    keep[e] = False
-                    continue
-                st["period"], st["off_pitch"], k = dt, 0, 1
-            else:
-                st["off_pitch"] = max(0, st["off_pitch"] - 1)
-            if k == 0:
-                keep[e] = False
-                continue
-            if k == 1:
-                st["period"] += (dt - st["period"]) / blades
-            st["last_pos"] = p
-        if prm["use_opr"]:
-            t_rev = opr_period[e]
-            if t_rev != t_rev and st["period"] > 0:
-                t_rev = st["period"] * blades
-            if opr_ref[e] != opr_ref[e] or t_rev != t_rev:
-                continue
-            ph = (p - opr_ref[e]) / t_rev * blades - prm["blade0"]
-            kk = int(math.floor(ph + 0.5))
-            if abs(ph - kk) > PITCH_TOLERANCE:  # between two blade positions: a spurious detection
-                keep[e] = False
-                continue
-            r = int(opr_count[e]) - 1 + kk // blades
-            b = kk % blades
-            if r == st["revolution"] and b == st["blade"]:
-                keep[e] = False
-                continue
-            blade[e], rev[e] = b, r
-            st["blade"], st["revolution"] = b, r
-        else:
-            b = st["blade"] + k if seen >= WARMUP else k
-            st["revolution"] = (st["revolution"] if seen >= WARMUP else 0) + b // blades
-            st["blade"] = b % blades
-            blade[e], rev[e] = st["blade"], st["revolution"]
-    return blade, rev, keep
+def new_state() -> np.ndarray:
+    """The numbering's state before any passage (one NUMBER_STATE record)."""
+    nan = np.nan
+    return state_record(NUMBER_STATE, first=nan, last_pos=nan, blade=-1, revolution=-1, phase=nan,
+                        first_edge=nan, first_period=nan).base
 
 
 class BladeNumbering(Stage):
     """``/clearance/<p>/blade_extremes`` -> ``/clearance/<p>/delta_code``.
 
-    Numbers the passages (from the once-per-revolution pulse if the rig has one, else from the
-    first blade seen), drops doubled detections, and forms C̄_II (the mean of the gap codes on
-    both sides of the blade, which follows a drifting baseline without lag) and ΔC.
+    Numbers the passages (from the once-per-revolution pulse if the rig has one, its phase to
+    the blades learnt from the data; else from the first blade seen), drops doubled and spurious
+    detections (counting them: columns ``doubled`` and ``spurious`` at the next passage), and
+    forms C̄_II (the mean of the gap codes on both sides of the blade, which follows a drifting
+    baseline without lag) and ΔC. Passages are held back until the blade period (without the
+    pulse) or the pulse phase is known, then numbered, those before the first pulse too. A rig's
+    ``opr_blade0_pitches`` far from the data's phase gives one ``rig_mismatch`` diagnostic.
     """
 
     def __init__(self, probe: ProbeRig):
@@ -163,17 +57,78 @@ class BladeNumbering(Stage):
         self.inputs, self.outputs = (f"{p}/blade_extremes",), (f"{p}/delta_code",)
         self.settings = number_settings(probe)
         self.state = new_state()
+        self.held: dict[str, np.ndarray] = {k: np.empty(0) for k in COLUMNS}
+        self.ready = False
+        self.detections = 0     # every detection read, for the summary
+        self.last: EventChunk | None = None
 
     def process(self, ev: EventChunk) -> list:
         f = ev.fields
+        self.detections += len(ev)
+        self.last = ev
+        self.held = {k: np.concatenate([self.held[k], f[k]]) for k in COLUMNS}
+        out: list = []
+        if not self.ready:
+            out += self._learn({k: f[k] for k in COLUMNS}, ev)
+        if not self.ready:
+            return out + self._release(ev, self._overflow())
+        return out + self._release(ev, len(self.held["index"]))
+
+    def finish(self) -> list:
+        """The passages still held (the phase or the blade period never became known) go on
+        unnumbered."""
+        if not len(self.held["index"]):
+            return []
+        return self._release(self.last, len(self.held["index"]))
+
+    def _learn(self, f: dict, ev: EventChunk) -> list:
+        """Learn the pulse phase (or wait for WARMUP passages without the pulse)."""
+        prm = self.settings[0]
+        if not prm.use_opr:
+            self.ready = len(self.held["index"]) >= WARMUP
+            return []
         pos = f["index"].astype(np.float64) + f["frac"]
-        blade, rev, keep = number_kernel(pos, f["opr_ref"], f["opr_period"], f["opr_count"],
-                                         self.settings, self.state)
-        flags = f["flags"] | np.where(blade < 0, F.UNNUMBERED, 0)
-        # in the file: t_ns, blade, revolution, delta_code; the codes travel on in memory only
-        cols = {"index": f["index"], "blade": blade, "revolution": rev,
-                "delta_code": f["gap_mean"] - f["code_blade"], "c_blade": f["code_blade"],
-                "c_gap": f["gap_mean"], "gap_before": f["gap_before"], "gap_after": f["gap_after"],
-                "flags": flags}
-        return [EventChunk(self.outputs[0], {k: v[keep] for k, v in cols.items()}, ev.rate_hz, ev.stop,
+        k = learn_kernel(pos, f["opr_ref"], f["opr_period"], f["opr_period0"], self.settings, self.state)
+        if k < 0:
+            return []
+        self.ready = True
+        st = self.state[0]
+        if math.isnan(prm.blade0):
+            return []
+        miss = abs((st.phase - prm.blade0 + 0.5) % 1.0 - 0.5)
+        if miss <= PHASE_TOLERANCE:
+            return []
+        t = index_to_ns(ev.origin_ns, int(f["index"][k - 1]), ev.rate_hz)
+        return [Diagnostic("rig_mismatch", self.outputs[0], t,
+                           f"opr_blade0_pitches = {prm.blade0:g}, but the blades pass {st.phase:.3f} pitch "
+                           f"after the pulse ({miss:.2f} pitch off): blade 0 is the blade nearest "
+                           f"{prm.blade0:g} pitch after it")]
+
+    def _overflow(self) -> int:
+        """While the phase is unknown: the held passages beyond HOLD_REVOLUTIONS revolutions'
+        go on unnumbered (a pulse channel that stays silent must not hold everything)."""
+        return max(0, len(self.held["index"]) - HOLD_REVOLUTIONS * int(self.settings[0].blades))
+
+    def _release(self, ev: EventChunk, n: int) -> list:
+        """Number (once the stage is ready) and emit the first ``n`` held passages; the rest
+        stay held (the watermark stops at the first of them)."""
+        h = {k: v[:n] for k, v in self.held.items()}
+        self.held = {k: v[n:] for k, v in self.held.items()}
+        index = h["index"].astype(np.int64)
+        m = len(index)
+        if self.ready:
+            blade, rev, keep, doubled, spurious = number_kernel(
+                index + h["frac"], h["opr_ref"], h["opr_period"], h["opr_period0"], h["opr_count"],
+                self.settings, self.state)
+        else:
+            blade, rev = np.full(m, -1, np.int32), np.full(m, -1, np.int64)
+            keep, doubled, spurious = np.ones(m, bool), np.zeros(m, np.int64), np.zeros(m, np.int64)
+        flags = h["flags"].astype(np.int64) | np.where(blade < 0, F.UNNUMBERED, 0)
+        # in the file: t_ns, blade, revolution, delta_code, flags; the rest travels on in memory
+        cols = {"index": index, "frac": h["frac"], "blade": blade, "revolution": rev,
+                "delta_code": h["gap_mean"] - h["code_blade"], "c_blade": h["code_blade"],
+                "c_gap": h["gap_mean"], "gap_before": h["gap_before"], "gap_after": h["gap_after"],
+                "flags": flags, "doubled": doubled, "spurious": spurious}
+        stop = int(self.held["index"][0]) if len(self.held["index"]) else ev.stop
+        return [EventChunk(self.outputs[0], {k: v[keep] for k, v in cols.items()}, ev.rate_hz, stop,
                            "BladePassages", ev.origin_ns, "code")]

@@ -5,7 +5,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from pipeline.settings import SettingsError, key
+
+from .response import TAPS_MAX
 
 MIN_DIP_PER_GAIN = 1e-4  # default detect_min_dip_codes, per code of K: far below any blade's dip
 
@@ -43,8 +47,11 @@ class DetectSettings:
 class NumberingSettings:
     """Blade numbering from the once-per-revolution pulse or from passage timing."""
 
-    opr_blade0_pitches: float = key(0.5, "blade 0 passes this many pitches after the pulse",
-                                    ge=0.0, lt=1.0)
+    opr_blade0_pitches: float | None = key(None, "blade 0 passes this many pitches after the pulse "
+                                           "(checked against the data)", ge=0.0, lt=1.0,
+                                           default_doc="learnt: the first blade after the pulse")
+    blade_rotation: int = key(0, "with the pulse: the blade numbered 0 is this many blades after "
+                              "the first blade after the pulse (the rig's own numbering)", ge=0, le=999)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -53,3 +60,33 @@ class EstimateSettings:
 
     summary_revolutions: int = key(10, "per-blade means over blocks of this many revolutions",
                                    ge=1, le=1_000_000)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Response:
+    """The sensor's response along the rim, for the neighbour compensation (written by calibrate
+    clearance): the reading kernel κ of stages/clearance/response.py at each clearance."""
+
+    clearance_mm: tuple[float, ...] = key(doc="clearances where the kernel is given", unit="mm",
+                                          min_length=1, increasing=True, ge=0.0, le=100.0)
+    taps: int = key(doc="taps per clearance: κ_1 … κ_taps (κ_0 = 1 − 2·Σκ_k)", ge=1, le=TAPS_MAX)
+    kernel: tuple[float, ...] = key(doc="κ_k, the share of blades b ± k in blade b's Δq: taps values "
+                                    "per clearance, one clearance after the other", ge=-0.5, le=0.5)
+    shift: tuple[float, ...] = key((), doc="σ_k, Δq_b's change per pitch blade b + k moves (over Δq; "
+                                   "σ_−k = −σ_k), laid out as kernel; none: stagger not compensated",
+                                   ge=-10.0, le=10.0)
+
+    def check(self) -> None:
+        n = self.taps * len(self.clearance_mm)
+        for name in ("kernel", "shift"):
+            got = len(getattr(self, name))
+            if got != n and (name == "kernel" or got):
+                raise SettingsError(name, f"{got} values for {self.taps} taps at "
+                                    f"{len(self.clearance_mm)} clearances")
+        if np.any(1.0 - 2.0 * self.rows().sum(axis=1) <= 0.0):
+            raise SettingsError("kernel", "the blade's own share 1 - 2·Σκ_k must be positive")
+
+    def rows(self, name: str = "kernel") -> np.ndarray:
+        """The kernel (or the shift kernel: zeros if none) as a (clearances, taps) array."""
+        v = np.asarray(getattr(self, name) or np.zeros(self.taps * len(self.clearance_mm)), float)
+        return v.reshape(len(self.clearance_mm), self.taps)
