@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import tempfile
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +39,8 @@ CAL_RPM_MAX = 6000.0       # ... and at most this fast
 CAL_REVOLUTIONS = 8        # revolutions per set-point (the first fifth of each moving)
 FRAGMENT = 5               # blades of the calibration device's fragment
 CHUNK = 65536              # samples per chunk pushed through the chain
+HELDOUT_S = 0.3            # seconds of each held-out rotor
+HELDOUT = Path(__file__).resolve().parents[1] / "recordings" / "scenarios" / "clearance_heldout_rotors.toml"
 
 
 def draw(seed: int, duration_s: float = 0.2) -> ClearanceScenario:
@@ -137,6 +140,7 @@ class Result:
     valued: int                  # ... with a finite clearance
     diagnostics: list
     calibration: str
+    floor: PassageScore | None = None   # the same rotor with equal blades at nominal positions
 
 
 def scores(sim, out: dict, rig_text: str, diagnostics: list, line: str) -> Result:
@@ -154,13 +158,19 @@ def scores(sim, out: dict, rig_text: str, diagnostics: list, line: str) -> Resul
                   int((after & numbered).sum()), int((after & valued).sum()), diagnostics, line)
 
 
-def workflow(bench: ClearanceScenario, folder: Path | None = None) -> Result:
-    """Calibrate over a fragment, then run the chain over ``bench`` with that rig, scored."""
+def workflow(bench: ClearanceScenario, floor: bool = False) -> Result:
+    """Calibrate over a fragment, then run the chain over ``bench`` with that rig, scored; with
+    ``floor``, also over :func:`noise_floor` of it."""
     with tempfile.TemporaryDirectory() as tmp:
-        rig_text, line = calibrated_rig(bench, Path(folder or tmp))
+        rig_text, line = calibrated_rig(bench, Path(tmp))
     sim = simulate(bench)
     out, pipe = run(sim, rig_text)
-    return scores(sim, out, rig_text, pipe.diagnostics, line)
+    r = scores(sim, out, rig_text, pipe.diagnostics, line)
+    if floor:
+        sim = simulate(noise_floor(bench))
+        out, pipe = run(sim, rig_text)
+        r.floor = scores(sim, out, rig_text, pipe.diagnostics, line).corrected
+    return r
 
 
 def row(r: Result) -> str:
@@ -183,12 +193,44 @@ HEADER = ("| seed | blades × pitch mm | passing kHz | MHz | clearance mm | fiel
           "|---|---|---|---|---|---|---|---|---|---|---|---|")
 
 
+def noise_floor(bench: ClearanceScenario) -> ClearanceScenario:
+    """``bench`` with equal blades at their nominal positions: what the chain reads there is
+    the noise of the signal (and the calibration's error), no neighbour's influence."""
+    return dataclasses.replace(bench, blade_offset_mm=0.0, pitch_error_mm=0.0)
+
+
+def heldout() -> dict[int, ClearanceScenario]:
+    """The held-out rotors of ``recordings/scenarios/clearance_heldout_rotors.toml``."""
+    with open(HELDOUT, "rb") as f:
+        return {int(seed): ClearanceScenario.from_dict(dict(kw, seed=int(seed)), str(HELDOUT))
+                for seed, kw in tomllib.load(f).items()}
+
+
+def heldout_toml(seeds: range, duration_s: float) -> str:
+    """The held-out rotors of ``seeds`` as scenario tables (every key written out)."""
+    head = ("# Held-out rotors of issue 15 (seeds 6000-6999 reserved): drawn by benchmarks.clearance_rotors.draw\n"
+            "# and written out key by key. Scored only by tests/test_clearance_heldout.py and the report;\n"
+            "# never looked at while tuning (tuning: seeds 460-499 of the same draw).\n")
+    parts = []
+    for seed in seeds:
+        d = dataclasses.asdict(draw(seed, duration_s))
+        keep = {k: v for k, v in d.items() if k not in ("seed", "setpoints_mm", "kind", "gaps_s", "broken_blades")}
+        parts.append(dump_rig({str(seed): keep}))
+    return head + "\n".join(parts)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", nargs=2, type=int, default=[460, 479], metavar=("FIRST", "LAST"))
+    ap.add_argument("--write-heldout", type=Path, metavar="TOML",
+                    help="write the rotors of --seeds (0.3 s each) as scenario tables instead")
     args = ap.parse_args(argv)
+    seeds = range(args.seeds[0], args.seeds[1] + 1)
+    if args.write_heldout:
+        args.write_heldout.write_text(heldout_toml(seeds, HELDOUT_S))
+        return 0
     print(HEADER)
-    for seed in range(args.seeds[0], args.seeds[1] + 1):
+    for seed in seeds:
         print(row(workflow(draw(seed))), flush=True)
     return 0
 
