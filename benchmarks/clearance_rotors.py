@@ -185,7 +185,7 @@ def row(r: Result) -> str:
     return (f"| {s.seed} | {s.blades} × {s.pitch_mm:g} | {s.blades * s.rpm_start / 60e3:.1f} | {s.rate_hz / 1e6:g} "
             f"| {s.clearance_start_mm:g} → {s.clearance_end_mm:g} | {field} | {'yes' if s.opr else 'no'} "
             f"| {r.after}/{r.matched}/{r.numbered}/{r.valued} | {r.corrected.slips} | {fig(r.corrected)} "
-            f"| {fig(r.uncorrected)} | {fig(r.plain)} |")
+            f"| {fig(r.uncorrected)} | {fig(r.plain)} |" + (f" {r.floor.rms_um:.1f} |" if r.floor else ""))
 
 
 HEADER = ("| seed | blades × pitch mm | passing kHz | MHz | clearance mm | field | pulse | after 1st rev: "
@@ -224,15 +224,33 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", nargs=2, type=int, default=[460, 479], metavar=("FIRST", "LAST"))
     ap.add_argument("--write-heldout", type=Path, metavar="TOML",
                     help="write the rotors of --seeds (0.3 s each) as scenario tables instead")
+    ap.add_argument("--heldout", action="store_true", help="the held-out rotors (with their noise floor)")
     args = ap.parse_args(argv)
     seeds = range(args.seeds[0], args.seeds[1] + 1)
     if args.write_heldout:
         args.write_heldout.write_text(heldout_toml(seeds, HELDOUT_S))
         return 0
+    rotors = heldout() if args.heldout else {seed: draw(seed) for seed in seeds}
     print(HEADER)
-    for seed in seeds:
-        print(row(workflow(draw(seed))), flush=True)
+    results = [workflow(bench, floor=args.heldout) for bench in rotors.values()]
+    for r in results:
+        print(row(r), flush=True)
+    print(summary(results))
     return 0
+
+
+def summary(results: list[Result]) -> str:
+    """Medians over the rotors (µm), and the worst."""
+    def med(get):
+        return np.median([get(r) for r in results])
+    c = [r.corrected for r in results]
+    return (f"medians: compensated RMS {med(lambda r: r.corrected.rms_um):.1f}, |mean| "
+            f"{med(lambda r: abs(r.corrected.mean_um)):.2f}, per-blade {med(lambda r: r.corrected.blade_std_um):.2f}; "
+            f"uncorrected {med(lambda r: r.uncorrected.rms_um):.1f} / {med(lambda r: abs(r.uncorrected.mean_um)):.2f}"
+            f" / {med(lambda r: r.uncorrected.blade_std_um):.2f}; plain {med(lambda r: r.plain.rms_um):.1f} / "
+            f"{med(lambda r: abs(r.plain.mean_um)):.1f} / {med(lambda r: r.plain.blade_std_um):.2f}. "
+            f"Worst: RMS {max(x.rms_um for x in c):.1f}, |mean| {max(abs(x.mean_um) for x in c):.2f}, "
+            f"per-blade {max(x.blade_std_um for x in c):.2f}")
 
 
 if __name__ == "__main__":

@@ -2,9 +2,9 @@
 
 numba's own locator files each module's compiled kernels under a hash of the module's folder
 path, so every clone or reinstall of the same version compiles everything again. This one files
-them under a hash of the module's source instead: a second checkout of the same code finds its
-kernels compiled. numba still checks each entry against the source's content hash, and a changed
-module gets a folder of its own.
+them under a hash of the source instead (the module's and its package's): a second checkout of
+the same code finds its kernels compiled. numba still checks each entry against the module's
+content hash, and a changed module, or a changed helper of its package, gets a folder of its own.
 """
 
 from __future__ import annotations
@@ -17,13 +17,18 @@ from numba.core.caching import UserProvidedCacheLocator
 
 
 class ContentCacheLocator(UserProvidedCacheLocator):
-    """``UserProvidedCacheLocator`` with the cache folder named after the source's content."""
+    """``UserProvidedCacheLocator`` with the cache folder named after the source's content: the
+    module's and its package's other modules' (a kernel compiles in the ``@njit`` helpers it
+    calls from them, and numba checks only the module's own source)."""
 
     @classmethod
     def get_suitable_cache_subpath(cls, py_file):
-        with open(py_file, "rb") as f:
-            digest = hashlib.sha1(f.read()).hexdigest()
-        return f"{os.path.splitext(os.path.basename(py_file))[0]}_{digest}"
+        digest = hashlib.sha1()
+        folder = os.path.dirname(os.path.abspath(py_file))
+        for name in [os.path.basename(py_file)] + sorted(n for n in os.listdir(folder) if n.endswith(".py")):
+            with open(os.path.join(folder, name), "rb") as f:
+                digest.update(f.read())
+        return f"{os.path.splitext(os.path.basename(py_file))[0]}_{digest.hexdigest()}"
 
     @classmethod
     def from_function(cls, py_func, py_file):

@@ -80,7 +80,7 @@ DETECT_STATE = np.dtype((np.record, [
     ("pend_opr_period", np.float64),  # the revolution period then (the one ending at the edge), samples,
     ("pend_opr_period0", np.float64),  # the one before it,
     ("pend_opr_count", np.float64),  # and the edge's revolution count (NaN: no edge yet)
-    ("opr_prev", np.float64),        # the previous once-per-revolution sample
+    ("opr_prev", np.float64),        # the last once-per-revolution sample of the last chunk
     ("opr_high", np.int64),          # 1: the pulse is high (an edge was seen, not yet re-armed)
     ("edge1", np.float64),           # the last four rising edges, newest first (NaN: none)
     ("edge2", np.float64),
@@ -179,7 +179,9 @@ def detect_kernel(x, start, opr, jumped, settings, state, ring):
     # helper that reads them)
     mode, region, ext_idx, ext_val = st["mode"], st["region"], st["ext_idx"], st["ext_val"]
     top, bottom, depth, period = st["top"], st["bottom"], st["depth"], st["period"]
-    opr_prev = st["opr_prev"]
+    # the pulse's next transition: above opr_high while low, below opr_low while high
+    high = st.opr_high
+    thr, sgn = (opr_lo, -1.0) if high else (opr_hi, 1.0)
     for k in range(n):
         i = start + k
         v = float(x[k])
@@ -198,10 +200,10 @@ def detect_kernel(x, start, opr, jumped, settings, state, ring):
             nl += 1
         if use_opr:
             o = float(opr[k])
-            if (o > opr_hi and st["opr_high"] == 0) or (o < opr_lo and st["opr_high"] == 1):
-                _opr_edge(st, prm, o, opr_prev, i)
-            if o == o:
-                opr_prev = o
+            if (o - thr) * sgn > 0.0:
+                _opr_edge(st, prm, o, float(opr[k - 1]) if k > 0 else st.opr_prev, i)
+                high = st.opr_high
+                thr, sgn = (opr_lo, -1.0) if high else (opr_hi, 1.0)
         if v != v:  # an untrusted sample (NaN from the source's checks): no state update
             continue
         if mode == IN_GAP:
@@ -243,7 +245,8 @@ def detect_kernel(x, start, opr, jumped, settings, state, ring):
                 st["gap_whole"] = 0
     st["mode"], st["region"], st["ext_idx"], st["ext_val"] = mode, region, ext_idx, ext_val
     st["top"], st["bottom"], st["depth"], st["period"] = top, bottom, depth, period
-    st["opr_prev"] = opr_prev
+    if use_opr and n:
+        st.opr_prev = opr[n - 1]
     held = -1
     if mode == IN_BLADE:
         held = region

@@ -168,41 +168,25 @@ def window_mean_kernel(index, value, watermark, settings, state):
     """
     decim, st = settings[0].decim, state[0]
     n = len(index)
-    cap = n + 2
-    if st["end"] >= 0:
-        cap += max(0, (watermark - st["end"]) // decim + 1)
-    else:
-        cap += 1
+    if st.end < 0 and n:
+        st.end = (index[0] // decim + 1) * decim
+    last = max(watermark, index[n - 1]) if n else watermark
+    cap = max(0, (last - st.end) // decim + 1) if st.end >= 0 else 0
     ends = np.empty(cap, dtype=np.int64)
     means = np.empty(cap)
     m = 0
-    for e in range(n):
-        i = index[e]
-        if st["end"] < 0:
-            st["end"] = (i // decim + 1) * decim
-        ends, means, m = _close_windows(i, decim, st, ends, means, m)
-        if value[e] == value[e]:
-            st["sum"] += value[e]
-            st["count"] += 1
-    ends, means, m = _close_windows(watermark, decim, st, ends, means, m)
+    for e in range(n + 1):
+        until = index[e] if e < n else watermark
+        while st.end >= 0 and st.end <= until:   # the windows this event (or the watermark) closes
+            ends[m] = st.end
+            means[m] = st.sum / st.count if st.count > 0 else np.nan
+            st.sum, st.count = 0.0, 0
+            st.end += decim
+            m += 1
+        if e < n and value[e] == value[e]:
+            st.sum += value[e]
+            st.count += 1
     return ends[:m], means[:m]
-
-
-@njit(cache=True)
-def _close_windows(until, decim, st, ends, means, m):
-    """Emit the mean of every open window whose end is at or before ``until`` (growing the
-    outputs as needed); returns them and their new length."""
-    while st["end"] >= 0 and st["end"] <= until:
-        if m >= len(ends):
-            ends = np.concatenate((ends, np.empty(len(ends), dtype=np.int64)))
-            means = np.concatenate((means, np.empty(len(means))))
-        ends[m] = st["end"]
-        means[m] = st["sum"] / st["count"] if st["count"] > 0 else np.nan
-        st["sum"] = 0.0
-        st["count"] = 0
-        st["end"] += decim
-        m += 1
-    return ends, means, m
 
 
 class ClearanceEstimator(Stage):

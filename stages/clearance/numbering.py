@@ -57,7 +57,7 @@ class BladeNumbering(Stage):
         self.inputs, self.outputs = (f"{p}/blade_extremes",), (f"{p}/delta_code",)
         self.settings = number_settings(probe)
         self.state = new_state()
-        self.held: dict[str, np.ndarray] = {k: np.empty(0) for k in COLUMNS}
+        self.held: dict[str, np.ndarray] = {"index": np.empty(0, np.int64)}
         self.ready = False
         self.detections = 0     # every detection read, for the summary
         self.last: EventChunk | None = None
@@ -66,7 +66,9 @@ class BladeNumbering(Stage):
         f = ev.fields
         self.detections += len(ev)
         self.last = ev
-        self.held = {k: np.concatenate([self.held[k], f[k]]) for k in COLUMNS}
+        held = self.held
+        self.held = {k: f[k] for k in COLUMNS} if not len(held["index"]) else \
+            {k: np.concatenate((held[k], f[k])) for k in COLUMNS}
         out: list = []
         if not self.ready:
             out += self._learn({k: f[k] for k in COLUMNS}, ev)
@@ -114,7 +116,7 @@ class BladeNumbering(Stage):
         stay held (the watermark stops at the first of them)."""
         h = {k: v[:n] for k, v in self.held.items()}
         self.held = {k: v[n:] for k, v in self.held.items()}
-        index = h["index"].astype(np.int64)
+        index = h["index"]
         m = len(index)
         if self.ready:
             blade, rev, keep, doubled, spurious = number_kernel(
@@ -123,12 +125,13 @@ class BladeNumbering(Stage):
         else:
             blade, rev = np.full(m, -1, np.int32), np.full(m, -1, np.int64)
             keep, doubled, spurious = np.ones(m, bool), np.zeros(m, np.int64), np.zeros(m, np.int64)
-        flags = h["flags"].astype(np.int64) | np.where(blade < 0, F.UNNUMBERED, 0)
+        flags = h["flags"] | np.where(blade < 0, F.UNNUMBERED, 0)
         # in the file: t_ns, blade, revolution, delta_code, flags; the rest travels on in memory
         cols = {"index": index, "frac": h["frac"], "blade": blade, "revolution": rev,
                 "delta_code": h["gap_mean"] - h["code_blade"], "c_blade": h["code_blade"],
                 "c_gap": h["gap_mean"], "gap_before": h["gap_before"], "gap_after": h["gap_after"],
                 "flags": flags, "doubled": doubled, "spurious": spurious}
         stop = int(self.held["index"][0]) if len(self.held["index"]) else ev.stop
-        return [EventChunk(self.outputs[0], {k: v[keep] for k, v in cols.items()}, ev.rate_hz, stop,
-                           "BladePassages", ev.origin_ns, "code")]
+        if not keep.all():
+            cols = {k: v[keep] for k, v in cols.items()}
+        return [EventChunk(self.outputs[0], cols, ev.rate_hz, stop, "BladePassages", ev.origin_ns, "code")]
