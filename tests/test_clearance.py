@@ -1,32 +1,34 @@
-"""The clearance chain against the simulator's truth, on seeds and rotors not used in tuning.
+"""The clearance chain's structure: detection, numbering, the temperature indicator, per-blade
+means, chunk invariance and the single-purpose cases, with each recording's attached rig (the
+simulator's model curves and response). The chain's accuracy as a user meets it (calibrated over
+a fragment) is scored by tests/test_clearance_heldout.py; the commands by
+tests/test_clearance_commands.py.
 
-Tuning used seeds 5-10 and 101-105; these tests use 301+ and other rotors, all inside DESIGN.md's
-magnitudes, with the sensor temperature moving a from 0 to 0.05 during each recording.
+The rotors 301-305 (recordings/scenarios/clearance_test_rotors.toml: 3.6-20 kHz blade passing,
+0.5-2 MHz, the sensor temperature moving a from 0 to 0.05) are tuning rotors now (their results
+were published before issue 15); the single-purpose cases use seeds 311-351.
 """
 
 import numpy as np
 import pytest
 
-from benchmarks.clearance_plain import plain_clearance
 from benchmarks.clearance_rotors import run
-from pipeline import Chunk, EventChunk, Pipeline
-from pipeline.cli import main
-from pipeline.results import load
+from pipeline import Chunk, EventChunk
 from pipeline.rig import RigError, dump_rig, parse_rig
-from pipeline.sim.clearance import (ClearanceScenario, calibration_curves, score_passages, simulate,
-                                    held_out_rotors, rig_dict, write)
+from pipeline.sim.clearance import ClearanceScenario, draw_rotor, held_out_rotors, rig_dict, score_passages, simulate
 from pipeline.settings import settings_record
 from pipeline.testing import assert_chunk_invariant
 from stages.clearance import flags as F
 from stages.clearance.chain import build
 from stages.clearance.circuit import invert_code
+from stages.clearance.compensate import NeighbourCompensation
 from stages.clearance.detect import PassageDetector
 from stages.clearance.estimate import ClearanceEstimator
 from stages.clearance.numbering import BladeNumbering, new_state
 from stages.clearance.numbering_kernel import NUMBER_SETTINGS, learn_kernel, number_kernel
-from stages.clearance.settings import DetectSettings
 
 ROTORS = {seed: kw for seed, kw in held_out_rotors().items() if seed <= 305}  # blade passing 3.6-20 kHz, 0.5-2 MHz
+EDGE_PITCHES = 0.02   # a pulse closer than this to a blade: blade 0 may be the blade either side of it
 
 
 def run_chain(sim, chunk=65536):
@@ -40,41 +42,29 @@ def columns(items):
     return {k: np.concatenate([i.fields[k] for i in items]) for k in items[0].fields}
 
 
+def pulse_phase(s: ClearanceScenario) -> float:
+    """Pitches from the pulse to the first blade after it, as the simulator drew them."""
+    rotor = draw_rotor(s)
+    b = rotor.first_after_pulse()
+    return float((-rotor.theta[b] - rotor.pulse) % (2 * np.pi) * s.blades / (2 * np.pi))
+
+
 @pytest.fixture(scope="module", params=sorted(ROTORS))
 def scored(request):
     s = ClearanceScenario(seed=request.param, duration_s=0.25, a_start=0.0, a_end=0.05, **ROTORS[request.param])
     sim = simulate(s)
     probe, out = run_chain(sim)
     res = columns(out[f"/clearance/{probe.name}/passages"])
-    ours = score_passages(res, sim.truth, s.blades)
-    plain = dict(res, clearance_mm=plain_clearance(sim.code, res["index"], probe))
-    return s, sim, out, res, ours, score_passages(plain, sim.truth, s.blades)
+    return s, sim, out, res, score_passages(res, sim.truth, s.blades)
 
 
 def test_every_passage_detected_once_and_numbered_without_slips(scored):
-    s, sim, out, res, ours, _ = scored
-    assert ours.extra == 0
-    assert ours.matched >= ours.truth - 2  # the passage that arms the detector, the cut-off last one
-    assert ours.slips == 0
-    if s.opr:
-        assert ours.blade_offset == 0
-        first_pulse = np.flatnonzero(sim.truth["revolution"] >= 0)[0]
-        assert ours.unnumbered <= first_pulse  # only the passages before the first pulse
-    else:
-        assert ours.unnumbered <= 3  # the first passages, while the blade period is measured
-
-
-def test_clearance_error_within_15um_rms_and_5um_mean(scored):
-    s, sim, out, res, ours, _ = scored
-    # passages whose clearance leaves the calibrated 0.3-3.0 mm are NaN by design
-    assert ours.valid >= ours.matched - np.sum(sim.truth["clearance_mm"] < 0.3) - 4
-    assert ours.rms_um <= 15.0 and abs(ours.mean_um) <= 5.0, (ours.rms_um, ours.mean_um)
-
-
-def test_plain_method_is_much_worse(scored):
-    *_, ours, plain = scored
-    assert plain.rms_um > 5 * ours.rms_um
-    assert abs(plain.mean_um) > 15.0  # the temperature under-compensation of the plain ΔC
+    s, sim, out, res, ours = scored
+    assert ours.extra == 0 and ours.slips == 0
+    assert ours.matched >= ours.truth - 1  # the passage that arms the detector
+    assert ours.unnumbered == 0 and ours.valid == ours.matched   # from the first, every one
+    if s.opr and min(pulse_phase(s), 1 - pulse_phase(s)) > EDGE_PITCHES:
+        assert ours.blade_offset == 0  # blade 0: the first after the pulse, as the truth's
 
 
 def test_temperature_indicator_follows_a(scored):
@@ -84,17 +74,20 @@ def test_temperature_indicator_follows_a(scored):
     g = (temp[0].start + np.arange(len(a))) * (s.rate_hz / temp[0].rate_hz) / s.rate_hz  # window end, s
     truth = np.interp(g - 0.0005, np.arange(len(sim.temperature)) / 1000.0, sim.temperature)
     ok = np.isfinite(a)
-    assert ok.mean() > 0.9
-    assert np.max(np.abs(a[ok] - truth[ok])) < 0.002
+    assert ok.mean() > 0.99
+    assert np.max(np.abs(a[ok] - truth[ok])) < 5e-5   # measured 0.9-3.2e-5
 
 
-def test_per_blade_means_per_block_of_revolutions(scored):
-    s, sim, out, res, ours, _ = scored
+def test_per_blade_means_and_corrections_per_block_of_revolutions(scored):
+    s, sim, out, res, ours = scored
     bm = columns(out["/clearance/ecs1/blade_mean"])
     if len(bm["blade"]) == 0:
         pytest.skip("recording shorter than a block of revolutions")
     assert set(np.unique(bm["blade"])) == set(range(s.blades))
     assert np.all(bm["revolution"] % 10 == 0)
+    cor = columns(out["/clearance/ecs1/correction"])
+    assert np.array_equal(cor["blade"], bm["blade"]) and np.array_equal(cor["index"], bm["index"])
+    assert np.nanmax(np.abs(cor["clearance_mm"])) < 0.05   # mm: the neighbours' share is a few per cent
 
 
 def test_chain_and_each_stage_are_chunk_invariant():
@@ -107,7 +100,8 @@ def test_chain_and_each_stage_are_chunk_invariant():
     assert_chunk_invariant(lambda: [PassageDetector(probe)], inputs)
     # the event stages alone: their input cut into random pieces, empty ones included
     _, out = run_chain(sim, chunk=len(sim.code))
-    for stage_cls, topic in ((BladeNumbering, "blade_extremes"), (ClearanceEstimator, "delta_code")):
+    for stage_cls, topic in ((BladeNumbering, "blade_extremes"), (ClearanceEstimator, "delta_code"),
+                             (NeighbourCompensation, "uncorrected")):
         whole = columns(out[f"/clearance/ecs1/{topic}"])
         ev = out[f"/clearance/ecs1/{topic}"][0]
         ref = _run_events(stage_cls(probe), whole, ev, [len(whole["index"])])
@@ -204,81 +198,19 @@ def test_circuit_inversion_is_the_same_on_scalars_and_arrays():
     assert np.array_equal([invert_code(v, 0.0186, 4.5e5) for v in c], invert_code(c, 0.0186, 4.5e5))
 
 
-def test_outside_the_calibration_clearance_is_nan_and_flagged():
+def test_outside_the_calibration_clearance_is_nan_flagged_and_reported():
     s = ClearanceScenario(seed=312, duration_s=0.05, blades=40, pitch_mm=24.0, clearance_start_mm=3.4,
                           clearance_end_mm=3.4, opr=False)
-    probe, out = run_chain(simulate(s))
+    sim = simulate(s)
+    out, pipe = run(sim, sim.rig_text)
     res = columns(out["/clearance/ecs1/passages"])
     assert len(res["index"]) > 50
     assert np.all(np.isnan(res["clearance_mm"]))
     assert np.all(res["flags"] & F.OUT_OF_RANGE)
-
-
-@pytest.mark.parametrize("opr", [True, False])
-def test_gaps_in_the_recording_cause_no_numbering_slip(tmp_path, opr):
-    s = ClearanceScenario(seed=313, duration_s=0.2, blades=44, pitch_mm=22.0, rpm_start=11000, rpm_end=11500,
-                          opr=opr, gaps_s=[[0.05, 0.0031], [0.12, 0.0007]])
-    sim = simulate(s)
-    path = tmp_path / "gaps.mcap"
-    write(sim, path)
-    assert main(["replay", str(path), "--out", str(tmp_path / "res.mcap"), "--quiet", "--chunk-ms", "7"]) == 0
-    _, tables = load(tmp_path / "res.mcap")
-    res = dict(tables["/clearance/ecs1/passages"])
-    res["index"] = np.round(res.pop("t_ns") * s.rate_hz / 1e9).astype(np.int64)
-    sc = score_passages(res, sim.truth, s.blades)
-    assert sc.slips == 0 and sc.extra == 0
-    lost = np.sum(~sim.keep[sim.truth["index"]])
-    assert sc.matched >= sc.truth - lost - 4  # measured: only the first and the last
-    assert sc.rms_um <= 15.0
-
-
-def test_simulate_then_replay_end_to_end(tmp_path):
-    rec, res = tmp_path / "rec.mcap", tmp_path / "res.mcap"
-    assert main(["simulate", "clearance", "--out", str(rec), "--seed", "321", "--duration", "0.2",
-                 "--blades", "56", "--pitch", "19", "--rpm", "12500", "--clearance", "1.1",
-                 "--clearance-end", "0.9"]) == 0
-    assert main(["replay", str(rec), "--out", str(res), "--quiet"]) == 0
-    signals, tables = load(rec)
-    truth = dict(tables["/truth/ecs1/passages"])
-    _, out = load(res)
-    got = dict(out["/clearance/ecs1/passages"])
-    for t in (truth, got):
-        t["index"] = np.round(t.pop("t_ns") * 1e6 / 1e9).astype(np.int64)
-    sc = score_passages(got, truth, 56)
-    assert sc.matched >= sc.truth - 2 and sc.extra == 0 and sc.slips == 0
-    assert sc.rms_um <= 15.0 and abs(sc.mean_um) <= 5.0
-    for topic in ("baseline", "threshold", "temperature"):
-        assert f"/clearance/ecs1/{topic}" in _
-    for topic in ("blade_extremes", "gap_extremes", "delta_code", "blade_mean"):
-        assert f"/clearance/ecs1/{topic}" in out
-
-
-def test_calibrate_command_measures_the_model_curves(tmp_path):
-    rec, rig = tmp_path / "cal.mcap", tmp_path / "rig.toml"
-    assert main(["simulate", "clearance", "--calibration", "--out", str(rec), "--seed", "331",
-                 "--blades", "50", "--pitch", "21", "--rpm", "4000"]) == 0
-    assert main(["calibrate", "clearance", str(rec), "--out", str(rig)]) == 0
-    probe = parse_rig(rig.read_text()).probes[0]
-    cal = probe.calibration
-    model = calibration_curves(ClearanceScenario(blades=50, pitch_mm=21.0))
-    y = np.asarray(model["clearance_mm"])
-    d, k = probe.ld_over_l0, probe.circuit_gain_codes
-
-    def dq(gap, blade):
-        return invert_code(np.asarray(gap), d, k) - invert_code(np.asarray(blade), d, k)
-
-    m = np.interp(cal.clearance_mm, y, dq(model["code_gap"], model["code_blade"]))
-    slope = np.gradient(dq(model["code_gap"], model["code_blade"]), y)
-    err_um = 1000 * (dq(cal.code_gap, cal.code_blade) - m) / np.interp(cal.clearance_mm, y, slope)
-    assert len(cal.clearance_mm) >= 25
-    assert np.max(np.abs(err_um)) < 3.0
-    assert abs(probe.setting(DetectSettings).dip_shape_exponent - 0.7) < 0.1  # the model: 0.69 (tails widen it)
-
-
-def test_calibrate_rejects_a_bench_recording(tmp_path):
-    rec = tmp_path / "bench.mcap"
-    write(simulate(ClearanceScenario(seed=332, duration_s=0.02)), rec)
-    assert main(["calibrate", "clearance", str(rec), "--out", str(tmp_path / "r.toml")]) == 2
+    (d,) = pipe.diagnostics   # the recording's one second: all of its passages without a value
+    assert d.kind == "dropped" and d.topic == "/clearance/ecs1/passages" and d.samples == len(res["index"])
+    assert d.detail == f"{len(res['index'])} of {len(res['index'])} passages in this second: " \
+                       f"{len(res['index'])} without a value (outside the calibration)"
 
 
 def test_untrusted_samples_are_left_out_of_the_fits_and_flagged():
@@ -302,28 +234,6 @@ def test_untrusted_samples_are_left_out_of_the_fits_and_flagged():
     assert_chunk_invariant(lambda: build(probe), inputs)
 
 
-def test_seed_workflow_calibrate_then_measure_the_demo(tmp_path):
-    """Calibration recording -> calibrate -> replay the shipped demo with that rig."""
-    from pathlib import Path
-    root = Path(__file__).resolve().parents[1] / "recordings"
-    cal, rig, res = tmp_path / "cal.mcap", tmp_path / "rig.toml", tmp_path / "res.mcap"
-    assert main(["simulate", "clearance", "--scenario", str(root / "scenarios" / "clearance_calibration.toml"),
-                 "--out", str(cal)]) == 0
-    assert main(["calibrate", "clearance", str(cal), "--out", str(rig)]) == 0
-    assert main(["replay", str(root / "clearance_demo.mcap"), "--rig", str(rig), "--out", str(res),
-                 "--end", "0.4", "--quiet"]) == 0
-    _, rec = load(root / "clearance_demo.mcap")
-    truth = dict(rec["/truth/ecs1/passages"])
-    _, out = load(res)
-    got = dict(out["/clearance/ecs1/passages"])
-    for t in (truth, got):
-        t["index"] = np.round(t.pop("t_ns") / 1000).astype(np.int64)
-    keep = truth["index"] < 400_000
-    sc = score_passages(got, {k: v[keep] for k, v in truth.items()}, 48)
-    assert sc.matched >= sc.truth - 2 and sc.slips == 0
-    assert sc.rms_um <= 15.0 and abs(sc.mean_um) <= 5.0
-
-
 @pytest.mark.parametrize("opr", [True, False])
 def test_a_blade_without_tip_is_skipped_without_slips(opr):
     s = ClearanceScenario(seed=351, duration_s=0.1, blades=30, pitch_mm=24.0, rpm_start=14000, rpm_end=14000,
@@ -332,11 +242,12 @@ def test_a_blade_without_tip_is_skipped_without_slips(opr):
     probe, out = run_chain(sim)
     res = columns(out["/clearance/ecs1/passages"])
     sc = score_passages(res, sim.truth, s.blades)
-    assert sc.extra == 0 and sc.slips == 0 and sc.matched >= sc.truth - 2
+    assert sc.extra == 0 and sc.slips == 0 and sc.matched >= sc.truth - 1
     assert 7 not in sim.truth["blade"]
     if opr:
         assert 7 not in res["blade"]
-    assert sc.rms_um <= 15.0
+    # its neighbours' gap codes lack its tail, which the calibration and the response assume
+    assert sc.rms_um <= 8.5   # measured 5.7
 
 
 def test_a_calibration_not_invertible_through_the_circuit_is_rejected_with_the_rig():

@@ -1,4 +1,6 @@
-"""Seed 001's influence functions come out of the sensor model (sign, order, magnitude)."""
+"""The sensor model against seed 001: its influence functions (sign, order, magnitude), its
+imitator and first fractional factor, and the circuit transfer against the pulsed circuit
+integrated numerically."""
 
 import numpy as np
 import pytest
@@ -18,9 +20,37 @@ def at(cols, name, y):
     return float(np.interp(y, cols["y_mm"], cols[name]))
 
 
-def test_first_fractional_factor_is_the_seeds():
-    d = EddySensor().ld_over_l0
-    assert round(1 / (1 - d), 3) == 1.019
+def test_the_imitator_balances_the_smallest_clearance_with_the_seeds_first_factor():
+    """L_d* = ΔL_y at the smallest clearance (the seed: L_d* ≥ ΔL_ymax): a lone blade there at
+    nominal temperature reads code 0, any larger clearance above it; and 1/(1 − d) is the
+    seed's 1.019 (the model's d is set to it)."""
+    e = EddySensor()
+    lone = e.code(0.0, e.rotor_l(np.array([0.3, 0.31, 3.0]), 1.0, 1, "I", neighbours=False))
+    assert abs(lone[0]) < 1e-9 * e.gain_codes and np.all(np.diff(lone) > 0)
+    assert round(1 / (1 - e.ld_over_l0), 3) == 1.019
+
+
+def test_circuit_transfer_from_the_pulsed_circuit_integrated():
+    """Eq. 5/7 against the circuit of seed fig. 1 integrated numerically: both branches get the
+    pulse E for Δt, L·di/dt = E (the seed neglects the resistive drop), the current-to-voltage
+    converters give U = R·i with R·Δt/L0 = 1, the amplifier and the ADC K_M·K_C (U1 − U2)."""
+    e = EddySensor()
+    d, k = e.ld_over_l0, e.gain_codes
+    a, l = np.array([0.0, 0.02, 0.05, 0.05]), np.array([0.0, 0.01, 0.018, 0.004])
+    l0, dt, emf = 1.0, 1e-7, 1.0
+    r = l0 / dt
+    steps = 1000
+    h = dt / steps
+
+    def current(inductance):   # explicit steps of di/dt = E/L over the pulse
+        i = np.zeros_like(inductance)
+        for _ in range(steps):
+            i = i + h * emf / inductance
+        return i
+    u1 = r * current(np.full_like(a, l0 * (1 - d)))    # the imitator, L0 − L_d*
+    u2 = r * current(l0 * (1 + a - l))                # the sensor, L0 + ΔL_Θ − ΔL
+    code = (k / emf) * (u1 - u2)                      # K = K_M·K_C·E
+    assert np.allclose(code, circuit_code(a, l, d, k), rtol=1e-9, atol=1e-6)
 
 
 def test_circuit_inversion_gives_a_minus_l():

@@ -264,6 +264,7 @@ def neighbour_compensation(f, cal, response, blades, revs):
     disp = np.full(blades, np.nan)
     numbered = np.flatnonzero(f["blade"] >= 0)
     rev = f["revolution"][numbered]
+    revs_solved = 0
     for sel in np.split(numbered, np.flatnonzero(np.diff(rev)) + 1):
         b, dq = f["blade"][sel], f["dq"][sel]
         ok = np.isfinite(dq)
@@ -280,7 +281,8 @@ def neighbour_compensation(f, cal, response, blades, revs):
             c = np.polyfit(slot, p, 2)
             dz = (p - np.polyval(c, slot)) / np.polyval(np.polyder(c), slot)
             disp[b] = np.where(np.isnan(disp[b]), dz, disp[b] + (dz - disp[b]) / SHIFT_REVOLUTIONS)
-        u = np.where(np.isnan(last), mean_dq, last)
+        revs_solved += 1
+        u = np.where(np.isnan(last), 0.0 if revs_solved >= 2 else mean_dq, last)   # never seen: no tip, after a whole revolution
         d = np.nan_to_num(disp)
         for k, sk in enumerate(sigma, start=1):
             u = u - mean_dq * sk * (np.roll(d, -k) - np.roll(d, k))

@@ -8,7 +8,8 @@ slot, averaged per blade over SHIFT_REVOLUTIONS) times the shift kernel come off
 clearance (both interpolated between the rig's ``[response]`` clearances), and the clearance is
 read off the calibration at ``u_b``. A blade
 not seen in the revolution (missed, or outside the input) is stood in for by its last Δq
-(flagged NEIGHBOUR_FILLED); one never seen, by the revolution's mean. Passages without a number
+(flagged NEIGHBOUR_FILLED); one never seen has no tip (no field), once a revolution has passed
+whole (before, in the first revolution the recording cuts, by the revolution's mean). Passages without a number
 or without a response in the rig keep their uncorrected reading (NOT_COMPENSATED).
 """
 
@@ -69,8 +70,9 @@ def compensate_kernel(passages, settings, blades_state, table, cal):
         the uncorrected Δq (NaN: none), the position (samples of the global grid), the
         uncorrected clearance and the flags.
     settings : ndarray of one COMPENSATE_SETTINGS record
-    blades_state : tuple of ndarray of float64, one value per blade each
-        Each blade's last Δq and its displacement, pitches (NaN: never seen); updated.
+    blades_state : tuple of ndarray
+        Each blade's last Δq and its displacement, pitches (NaN: never seen), and the number of
+        revolutions solved (one int64); updated.
     table : tuple of ndarray
         The response's clearances (m,), the inverse kernels at them (m, D + 1) and the shift
         kernels σ_1 … (m, K).
@@ -89,7 +91,7 @@ def compensate_kernel(passages, settings, blades_state, table, cal):
     """
     blade, rev, dq, pos, y0, flags0 = passages
     n_blades = settings[0].blades
-    last_dq, shift = blades_state
+    last_dq, shift, solved = blades_state
     ys, inv, sigma_rows = table
     breaks, coefs = cal
     n = len(blade)
@@ -126,6 +128,7 @@ def compensate_kernel(passages, settings, blades_state, table, cal):
         if count == 0:
             continue
         mean_dq = total / count
+        solved[0] += 1
         ybar = pchip_eval(min(max(mean_dq, breaks[0]), breaks[-1]), breaks, coefs)
         _interpolate_rows(ybar, ys, inv, d)
         _interpolate_rows(ybar, ys, sigma_rows, sigma)
@@ -134,7 +137,8 @@ def compensate_kernel(passages, settings, blades_state, table, cal):
         for b in range(n_blades):
             if not seen[b]:
                 filled = F.NEIGHBOUR_FILLED
-            v = last_dq[b] if last_dq[b] == last_dq[b] else mean_dq
+            # never seen: no tip (no field) once a whole revolution has passed; before, not yet seen
+            v = last_dq[b] if last_dq[b] == last_dq[b] else (0.0 if solved[0] >= 2 else mean_dq)
             for k in range(1, len(sigma) + 1):   # the neighbours' displacements' share
                 up, down = shift[(b + k) % n_blades], shift[(b - k) % n_blades]
                 v -= mean_dq * sigma[k - 1] * ((up if up == up else 0.0) - (down if down == down else 0.0))
@@ -314,7 +318,7 @@ class NeighbourCompensation(Stage):
             self.kernels = response.rows()
             self.table = (np.asarray(response.clearance_mm, float), inverse_table(list(self.kernels), probe.blades),
                           response.rows("shift"))
-        self.blades_state = (np.full(probe.blades, np.nan), np.full(probe.blades, np.nan))
+        self.blades_state = (np.full(probe.blades, np.nan), np.full(probe.blades, np.nan), np.zeros(1, np.int64))
         self.block = state_record(BLOCK_STATE, block=-(1 << 62)).base
         self.sums = np.zeros(probe.blades, BLADE_SUMS)
         self.queue: dict | None = None

@@ -27,11 +27,13 @@ FAR_PITCHES = 2.0
 DIP_PROMINENCE = 0.2     # a blade of the fragment: a dip this deep relative to the deepest,
 SMOOTH_BINS = 9          # in the mean waveform smoothed over this many bins
 WIDTH_MIN_PITCHES = 1 / 128   # Gaussian widths from this (below the sampled dips' cores) ...
-WIDTHS = 48                   # ... to half the rim, log-spaced
+WIDTHS = 96                   # ... to half the rim, log-spaced
 NNLS_ITERATIONS = 50_000
 POSITION_STEPS = 3       # Gauss-Newton steps of the fragment's blade positions in the field's fit,
-MAX_POSITION_STEP = 0.05  # each moving a blade by at most this many pitches
+MAX_POSITION_STEP = 0.05  # each moving a blade by at most this many pitches,
+POSITION_TOLERANCE = 1e-4  # and none once they would move less than this
 PERIOD_PEAK = 0.97       # autocorrelation peaks within this fraction of the highest: the period's multiples
+PERIOD_SPAN = 8          # the period refined over at most this many periods
 
 
 class Field(NamedTuple):
@@ -58,9 +60,8 @@ class Field(NamedTuple):
 def revolution_period(q: np.ndarray) -> float:
     """The period of a steadily turning rotor's waveform, in samples: the first of the highest
     peaks of the autocorrelation (normalised by the energy of both overlapping parts) beyond its
-    first zero (over a fragment, a revolution; over a
-    whole rotor, a blade), refined by the cross-correlation of the first and the last whole
-    period."""
+    first zero (over a fragment, a revolution; over a whole rotor, a blade), refined by the
+    cross-correlation of the first period with one up to PERIOD_SPAN periods later."""
     x = q - q.mean()
     n = len(x)
     f = np.fft.rfft(x, 2 * n)
@@ -73,13 +74,13 @@ def revolution_period(q: np.ndarray) -> float:
     tail = ac[below[0]:]
     first = int(np.argmax(tail >= PERIOD_PEAK * tail.max()))   # the first of the equal peaks
     lag = below[0] + first + int(np.argmax(tail[first:first + below[0] + 1]))
-    whole = n // lag - 1
+    whole = min(n // lag - 1, PERIOD_SPAN)
     if whole < 1:
         return float(lag)
     seg = x[:lag]
     shifts = np.arange(-whole - 2, whole + 3)
     span = whole * lag
-    c = np.array([np.dot(seg, x[span + j:span + j + lag]) if 0 <= span + j and span + j + lag <= n else -np.inf
+    c = np.array([(seg * x[span + j:span + j + lag]).sum() if 0 <= span + j and span + j + lag <= n else -np.inf
                   for j in shifts])
     i = int(np.argmax(c))
     if not 0 < i < len(c) - 1 or not np.isfinite(c[i - 1] + c[i + 1]):
@@ -158,6 +159,8 @@ def fit_field(z: np.ndarray, q: np.ndarray, count: np.ndarray, blades_at: np.nda
         best = Field(widths, weights, at.copy(), rms)
         jac = (g * (2.0 * off[:, :, None] / widths ** 2)) @ weights   # ∂model/∂z_j
         step = np.linalg.lstsq(jac * sw[:, None], residual * sw, rcond=None)[0]
+        if np.max(np.abs(step)) < POSITION_TOLERANCE:
+            break
         at += np.clip(step, -MAX_POSITION_STEP, MAX_POSITION_STEP)
     return best
 
