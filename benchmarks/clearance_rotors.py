@@ -9,9 +9,9 @@ shapes (:data:`pipeline.sim.eddy_sensor.FIELDS`), most of them wider than the de
 ``workflow(bench)`` does what a user does: a calibration run over a fragment of the rotor
 (``calibration_scenario``), ``calibrate clearance`` on it, then the chain over the bench recording
 with the calibrated rig; ``scores`` scores the chain's uncorrected and compensated readings and
-the plain method against the truth. Seeds 6000-6999 are the held-out rotors of issue 15
-(``recordings/scenarios/clearance_heldout_rotors.toml`` lists them with their keys); the rotors
-drawn while tuning used seeds 460-499 (``python -m benchmarks.clearance_rotors --seeds 460 479``).
+the plain method against the truth. Seeds 6000-6999 are reserved for the held-out rotors of issue
+15 (``recordings/scenarios/clearance_heldout_rotors.toml`` lists them with their keys: 6024-6047);
+tuning used 460-479 and 6000-6023 (``python -m benchmarks.clearance_rotors --seeds 460 479``).
 """
 
 from __future__ import annotations
@@ -210,7 +210,7 @@ def heldout_toml(seeds: range, duration_s: float) -> str:
     """The held-out rotors of ``seeds`` as scenario tables (every key written out)."""
     head = ("# Held-out rotors of issue 15 (seeds 6000-6999 reserved): drawn by benchmarks.clearance_rotors.draw\n"
             "# and written out key by key. Scored only by tests/test_clearance_heldout.py and the report;\n"
-            "# never looked at while tuning (tuning: seeds 460-499 of the same draw).\n")
+            "# never looked at while tuning (tuning: seeds 460-479 and 6000-6023 of the same draw).\n")
     parts = []
     for seed in seeds:
         d = dataclasses.asdict(draw(seed, duration_s))

@@ -2,13 +2,15 @@
 rotor, ``calibrate clearance``, then the chain over the bench recording with that rig, scored
 against the simulator's truth (``benchmarks.clearance_rotors.workflow``).
 
-The 24 rotors (``recordings/scenarios/clearance_heldout_rotors.toml``, seeds 6000-6023) include
+The 24 rotors (``recordings/scenarios/clearance_heldout_rotors.toml``, seeds 6024-6047) include
 everything of the issue: the pulse at a random phase or no pulse, blades spread uniformly ±0.2 mm
 and off their nominal positions (stagger σ 0.02-0.2 mm), pitches 16-30 mm, sensor fields of three
 shapes up to three times the default's width, a rising sensor temperature. The thresholds were
 fixed, and committed, before these rotors were first run: the issue's targets, and for the
-medians over the rotors about 1.5 times what the chain reached on the tuning rotors 460-479 of
-the same draw. Where a rotor's signal cannot give 6 µm per passage (small dips at large
+medians over the rotors about 1.5 times what the chain reached on the 44 tuning rotors 460-479
+and 6000-6023 of the same draw (6000-6023 were the first held-out set: a median missed by a hair
+after a later change pointed to a fault at the start of a recording, which was found and fixed on
+tuning rotor 473, so that set moved to tuning and this one was drawn). Where a rotor's signal cannot give 6 µm per passage (small dips at large
 clearance, few samples a dip, noise), the limit is the chain's reading of the same rotor with
 equal blades at their nominal positions (its noise floor), with a margin.
 """
@@ -23,11 +25,11 @@ TARGET_RMS_UM = 6.0      # per-passage RMS, the issue's target ...
 FLOOR_MARGIN = 1.25      # ... or this times the rotor's noise floor where that is above it
 TARGET_MEAN_UM = 2.0     # |mean| per rotor, the issue's target
 TARGET_BLADE_UM = 2.0    # std over blades of the per-blade mean error, the issue's target
-MEDIAN_RMS_UM = 3.0      # medians over the rotors: 1.5 × the tuning rotors' (RMS 2.0 µm) ...
+MEDIAN_RMS_UM = 3.0      # medians over the rotors: 1.5 × the tuning rotors' (RMS 1.9 µm) ...
 MEDIAN_MEAN_UM = 0.3     # ... (|mean| 0.2 µm) ...
-MEDIAN_BLADE_UM = 0.6    # ... (per-blade 0.4 µm)
-MIN_GAIN = 11.0          # median per-blade error uncorrected over compensated (tuning: 17)
-PLAIN_FACTOR = 11.0      # the plain method's median RMS at least this many times the chain's (tuning: 17)
+MEDIAN_BLADE_UM = 0.55   # ... (per-blade 0.35 µm)
+MIN_GAIN = 12.0          # median per-blade error uncorrected over compensated (tuning: 18)
+PLAIN_FACTOR = 12.0      # the plain method's median RMS at least this many times the chain's (tuning: 18)
 
 
 @pytest.fixture(scope="module")
