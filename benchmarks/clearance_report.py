@@ -17,7 +17,8 @@ import numpy as np
 from pipeline import Chunk, EventChunk, Pipeline
 from pipeline.mcap_sink import McapSink
 from pipeline.rig import parse_rig
-from pipeline.sim.clearance import ClearanceScenario, score_passages, simulate, held_out_rotors
+from pipeline.sim.clearance import ClearanceScenario, held_out_rotors, simulate
+from pipeline.sim.clearance_score import score_passages
 from stages.clearance.chain import build
 
 from .clearance_plain import plain_clearance

@@ -28,7 +28,8 @@ import numpy as np
 from pipeline import Chunk, Pipeline
 from pipeline.chains import spec
 from pipeline.rig import dump_rig, parse_rig
-from pipeline.sim.clearance import ClearanceScenario, PassageScore, score_passages, simulate, write
+from pipeline.sim.clearance import ClearanceScenario, simulate, write
+from pipeline.sim.clearance_score import PassageScore, score_passages
 from stages.clearance.chain import build
 
 from .clearance_plain import plain_clearance

@@ -15,7 +15,8 @@ import pytest
 from benchmarks.clearance_rotors import run
 from pipeline import Chunk, EventChunk
 from pipeline.rig import RigError, dump_rig, parse_rig
-from pipeline.sim.clearance import ClearanceScenario, draw_rotor, held_out_rotors, rig_dict, score_passages, simulate
+from pipeline.sim.clearance import ClearanceScenario, draw_rotor, held_out_rotors, rig_dict, simulate
+from pipeline.sim.clearance_score import score_passages
 from pipeline.settings import settings_record
 from pipeline.testing import assert_chunk_invariant
 from stages.clearance import flags as F

@@ -11,8 +11,8 @@ from benchmarks.clearance_rotors import run
 from pipeline.cli import main
 from pipeline.results import load
 from pipeline.rig import dump_rig, parse_rig
-from pipeline.sim.clearance import (ClearanceScenario, calibration_curves, model_response, score_passages,
-                                    simulate, write)
+from pipeline.sim.clearance import ClearanceScenario, calibration_curves, model_response, simulate, write
+from pipeline.sim.clearance_score import score_passages
 from stages.clearance import flags as F
 from stages.clearance.accounting import summary_lines
 from stages.clearance.circuit import invert_code

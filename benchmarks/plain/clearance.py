@@ -7,7 +7,7 @@ import numpy as np
 from scipy import ndimage, signal
 from scipy.interpolate import PchipInterpolator
 
-from stages.clearance import detect_kernel as DK
+from stages.clearance import detect_blade as DK
 from stages.clearance.circuit import invert_code
 from stages.clearance.compensate import SHIFT_MIN_BLADES, SHIFT_REVOLUTIONS
 from stages.clearance.numbering_kernel import LEARN_REVOLUTIONS, PITCH_TOLERANCE

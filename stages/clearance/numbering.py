@@ -14,8 +14,7 @@ from pipeline.rig import ProbeRig
 from pipeline.settings import settings_record, state_record
 
 from . import flags as F
-from .numbering_kernel import (LEARN_REVOLUTIONS, NUMBER_SETTINGS, NUMBER_STATE, WARMUP, learn_kernel,
-                               number_kernel)
+from .numbering_kernel import NUMBER_SETTINGS, NUMBER_STATE, WARMUP, learn_kernel, number_kernel
 from .settings import NumberingSettings
 
 HOLD_REVOLUTIONS = 8     # passages held while the pulse phase is learnt: at most this many revolutions'
