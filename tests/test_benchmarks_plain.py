@@ -148,8 +148,10 @@ def test_neighbour_compensation_gives_the_same_clearance(clearance):
     # the stage interpolates the inverse kernel (cut at 1e-5) between clearances, the reference
     # inverts the interpolated kernel: 0.01 µm apart
     assert np.isfinite(ref["clearance_mm"]).all() and np.max(np.abs(y[:n] - ref["clearance_mm"])) < 5e-5  # mm
-    ref_mean = _events(seen, "/clearance/ecs1/blade_mean")["clearance_mm"]
-    assert np.allclose(blade_y[:len(ref_mean)], ref_mean, rtol=0, atol=5e-5, equal_nan=True)
+    stage = copy.deepcopy(stages["NeighbourCompensation"])   # its per-block topics: at the end
+    out = [o for e in seen[stage.inputs[0]] for o in stage.process(e)] + stage.finish()
+    ref_mean = np.concatenate([o.fields["clearance_mm"] for o in out if o.signal.endswith("/blade_mean")])
+    assert len(ref_mean) and np.allclose(blade_y[:len(ref_mean)], ref_mean, rtol=0, atol=5e-5, equal_nan=True)
 
 
 def test_every_reference_times_its_stage(torque, clearance):

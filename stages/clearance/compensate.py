@@ -34,6 +34,7 @@ from .settings import EstimateSettings, Response
 COLUMNS = ("index", "frac", "blade", "revolution", "c_blade", "c_gap", "dc", "clearance_mm",
            "flags", "dq", "doubled", "spurious")
 
+BLOCK_BATCH_S = 1.0      # the per-block topics go out when their rows span this much recording
 SHIFT_REVOLUTIONS = 16   # a blade's displacement: the mean of its last revolutions' (exponential)
 SHIFT_MIN_BLADES = 4     # a revolution with fewer passages gives no displacements
 
@@ -302,7 +303,8 @@ class NeighbourCompensation(Stage):
     ``/clearance/<p>/correction`` (the mean correction, compensated − uncorrected, mm);
     ``/clearance/<p>/response`` (the reading kernel at each block's first revolution: a row per
     tap k = 0, 1, … with ``blade`` = k, ``delta_code`` = κ_k, ``clearance_mm`` the revolution's
-    clearance); ``dropped`` diagnostics (:mod:`.accounting`).
+    clearance), these three in messages of BLOCK_BATCH_S of recording; ``dropped`` diagnostics
+    (:mod:`.accounting`).
     """
 
     def __init__(self, probe: ProbeRig):
@@ -322,6 +324,7 @@ class NeighbourCompensation(Stage):
         self.block = state_record(BLOCK_STATE, block=-(1 << 62)).base
         self.sums = np.zeros(probe.blades, BLADE_SUMS)
         self.queue: dict | None = None
+        self.blocks = [np.empty(0, BLADE_MEAN), np.empty(0, RESPONSE_ROW)]   # per-block rows not yet emitted
         self.account = PassageAccount(self.outputs[0])
         self.last: EventChunk | None = None
 
@@ -341,10 +344,10 @@ class NeighbourCompensation(Stage):
     def finish(self) -> list:
         if self.last is None:
             return []
-        out = self._release(len(self.queue["index"]), self.last)
+        out = self._release(len(self.queue["index"]), self.last, final=True)
         return out + self.account.flush(self.last.rate_hz, self.last.origin_ns)
 
-    def _release(self, n: int, ev: EventChunk) -> list:
+    def _release(self, n: int, ev: EventChunk, final: bool = False) -> list:
         h = {k: v[:n] for k, v in self.queue.items()}
         self.queue = {k: v[n:] for k, v in self.queue.items()}
         index, blade, rev = h["index"], h["blade"], h["revolution"]
@@ -359,27 +362,37 @@ class NeighbourCompensation(Stage):
         org, rate = ev.origin_ns, ev.rate_hz
         rows = block_mean_kernel(index, blade, rev, (y, h["clearance_mm"], h["dc"]), self.settings, self.block,
                                  self.sums)
-        per_blade = {"index": rows["index"], "blade": rows["blade"], "revolution": rows["revolution"]}
+        self.blocks = [np.concatenate((self.blocks[0], rows)),
+                       np.concatenate((self.blocks[1], self._response(index, rev, mean_mm)))]
         out = [EventChunk(self.outputs[0], {"index": index, "blade": blade, "revolution": rev,
                                             "code_blade": h["c_blade"], "code_gap": h["c_gap"],
                                             "delta_code": h["dc"], "clearance_mm": y, "flags": flags},
-                          rate, stop, "BladePassages", org, "mm"),
-               EventChunk(self.outputs[1], dict(per_blade, clearance_mm=rows["correction"]), rate, stop,
-                          "BladePassages", org, "mm"),
-               self._response(index, rev, mean_mm, rate, stop, org),
-               EventChunk(self.outputs[3], dict(per_blade, clearance_mm=rows["clearance"],
-                                                delta_code=rows["delta_code"]), rate, stop, "BladePassages", org, "mm")]
+                          rate, stop, "BladePassages", org, "mm")]
+        out += self._per_block(stop, ev, final)
         counts = {"index": index, "blade": blade, "doubled": h["doubled"], "spurious": h["spurious"]}
         return out + self.account.add(counts, y, flags, rate, org, stop)
 
-    def _response(self, index, rev, mean_mm, rate, stop, org) -> EventChunk:
+    def _per_block(self, stop: int, ev: EventChunk, final: bool) -> list:
+        """The per-block rows (blade means and corrections, the response) held since the last
+        time, once they span BLOCK_BATCH_S of recording (fewer, larger messages), or at the end."""
+        rows, resp = self.blocks
+        if not len(rows) or (not final and rows["index"][-1] - rows["index"][0] < BLOCK_BATCH_S * ev.rate_hz):
+            return []
+        self.blocks = [rows[:0], resp[:0]]
+        rate, org = ev.rate_hz, ev.origin_ns
+        per_blade = {"index": rows["index"].copy(), "blade": rows["blade"].copy(), "revolution": rows["revolution"].copy()}
+        return [EventChunk(self.outputs[1], dict(per_blade, clearance_mm=rows["correction"].copy()), rate, stop,
+                           "BladePassages", org, "mm"),
+                EventChunk(self.outputs[2], {"index": resp["index"].copy(), "blade": resp["blade"].copy(),
+                                             "revolution": resp["revolution"].copy(),
+                                             "clearance_mm": resp["clearance"].copy(),
+                                             "delta_code": resp["kappa"].copy()}, rate, stop, "BladePassages", org, ""),
+                EventChunk(self.outputs[3], dict(per_blade, clearance_mm=rows["clearance"].copy(),
+                                                 delta_code=rows["delta_code"].copy()), rate, stop, "BladePassages",
+                           org, "mm")]
+
+    def _response(self, index, rev, mean_mm) -> np.ndarray:
         """The kernel at the first passage of each block's first revolution (rows k = 0 …)."""
         if mean_mm is None:
-            mean_mm = np.full(len(index), np.nan)
-            ys, kern = np.zeros(1), np.zeros((1, 1))
-        else:
-            ys, kern = self.table[0], self.kernels
-        rows = response_rows(index, rev, mean_mm, ys, kern, self.settings)
-        return EventChunk(self.outputs[2], {"index": rows["index"], "blade": rows["blade"],
-                                            "revolution": rows["revolution"], "clearance_mm": rows["clearance"],
-                                            "delta_code": rows["kappa"]}, rate, stop, "BladePassages", org, "")
+            return np.empty(0, RESPONSE_ROW)
+        return response_rows(index, rev, mean_mm, self.table[0], self.kernels, self.settings)

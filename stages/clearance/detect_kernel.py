@@ -157,6 +157,10 @@ def detect_kernel(x, start, opr, jumped, settings, state, ring):
     # the pulse's next transition: above opr_high while low, below opr_low while high
     high = st.opr_high
     thr, sgn = (opr_lo, -1.0) if high else (opr_hi, 1.0)
+    # the current region's way out (a blade's start in a gap, its end in a blade) and the sample
+    # after which nothing passed for too long
+    out = ext_val - f_in * depth if mode == IN_GAP else ext_val + f_out * (top - ext_val)
+    lost = region + LOST_AFTER_PERIODS * period if period > 0 else np.inf
     for k in range(n):
         i = start + k
         v = float(x[k])
@@ -185,27 +189,33 @@ def detect_kernel(x, start, opr, jumped, settings, state, ring):
             if v > ext_val:
                 ext_val = v
                 ext_idx = i
-            if period > 0 and i - region > LOST_AFTER_PERIODS * period:
+                out = v - f_in * depth
+            if i > lost:
                 nb = lose_track(blades, nb, st, v)
                 mode, top, bottom = ACQUIRE, v, v
-            elif v < ext_val - f_in * depth:  # the gap ends, a blade begins
+            elif v < out:  # the gap ends, a blade begins
                 st.gap_stored = st.gap_whole
                 st.gap_lo, st.gap_hi, st.gap_ext_idx, st.gap_ext_val = region, i, ext_idx, ext_val
                 top = ext_val
                 mode, region, ext_idx, ext_val = IN_BLADE, i, i, v
+                out = v + f_out * (top - v)
+                lost = i + LOST_AFTER_PERIODS * period if period > 0 else np.inf
         elif mode == IN_BLADE:
             if v < ext_val:
                 ext_val = v
                 ext_idx = i
-            if period > 0 and i - region > LOST_AFTER_PERIODS * period:
+                out = v + f_out * (top - v)
+            if i > lost:
                 nb = lose_track(blades, nb, st, v)
                 mode, top, bottom = ACQUIRE, v, v
-            elif v > ext_val + f_out * (top - ext_val):  # the blade ends, a gap begins
+            elif v > out:  # the blade ends, a gap begins
                 st["region"], st["ext_idx"], st["ext_val"], st["top"] = region, ext_idx, ext_val, top
                 st["depth"], st["period"] = depth, period
                 nb, ng = blade_exit(ring, st, prm, i, blades, nb, gaps, ng)
                 depth, period = st["depth"], st["period"]
                 mode, region, ext_idx, ext_val = IN_GAP, i, i, v
+                out = v - f_in * depth
+                lost = i + LOST_AFTER_PERIODS * period if period > 0 else np.inf
                 st["gap_whole"] = 1
         else:  # ACQUIRE
             if top != top:
@@ -217,6 +227,8 @@ def detect_kernel(x, start, opr, jumped, settings, state, ring):
             if span > min_span and v > bottom + f_out * span:
                 depth = span
                 mode, region, ext_idx, ext_val = IN_GAP, i, i, v
+                out = v - f_in * depth
+                lost = i + LOST_AFTER_PERIODS * period if period > 0 else np.inf
                 st["gap_whole"] = 0
     st["mode"], st["region"], st["ext_idx"], st["ext_val"] = mode, region, ext_idx, ext_val
     st["top"], st["bottom"], st["depth"], st["period"] = top, bottom, depth, period

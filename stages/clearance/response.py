@@ -71,26 +71,17 @@ def shift_kernel(gz, total: float, blades: int, taps: int) -> np.ndarray:
     return (gz(signed(k)) - 0.5 * (gz(signed(k - 0.5)) + gz(signed(k + 0.5)))) / total
 
 
-def inverse_kernel(taps, blades: int) -> np.ndarray:
-    """d_0 … d_D of the inverse of the circulant kernel (κ_0 = 1 − 2Σκ_k, symmetric), so that
-    ``u_b = Σ_k d_|k| · Δq_{b+k}``; cut where the taps fall below INVERSE_FLOOR."""
-    taps = np.asarray(taps, float)
-    full = np.zeros(blades)
-    full[0] = 1.0 - 2.0 * taps.sum()
-    for k, v in enumerate(taps, start=1):
-        full[k] += v
-        full[-k] += v
-    d = np.real(np.fft.ifft(1.0 / np.fft.fft(full)))
-    half = d[:(blades - 1) // 2 + 1]
-    big = np.flatnonzero(np.abs(half) > INVERSE_FLOOR)
-    return half[:big[-1] + 1] if len(big) else half[:1]
-
-
-def inverse_table(kernels: list[np.ndarray], blades: int) -> np.ndarray:
-    """The inverse kernels of the rows of a response table, as one (rows, D + 1) array padded
-    with zeros."""
-    inv = [inverse_kernel(k, blades) for k in kernels]
-    out = np.zeros((len(inv), max(len(d) for d in inv)))
-    for r, d in enumerate(inv):
-        out[r, :len(d)] = d
-    return out
+def inverse_table(kernels, blades: int) -> np.ndarray:
+    """d_0 … d_D of the inverse of each row's circulant kernel (κ_0 = 1 − 2Σκ_k, symmetric), so
+    that ``u_b = Σ_k d_|k| · Δq_{b+k}``; as one (rows, D + 1) array, cut where every row's taps
+    fall below INVERSE_FLOOR."""
+    taps = np.atleast_2d(np.asarray(kernels, float))
+    full = np.zeros((len(taps), blades))
+    full[:, 0] = 1.0 - 2.0 * taps.sum(axis=1)
+    for k in range(1, taps.shape[1] + 1):
+        full[:, k % blades] += taps[:, k - 1]
+        full[:, -k % blades] += taps[:, k - 1]
+    d = np.real(np.fft.ifft(1.0 / np.fft.fft(full, axis=1), axis=1))
+    half = d[:, :(blades - 1) // 2 + 1]
+    big = np.flatnonzero(np.any(np.abs(half) > INVERSE_FLOOR, axis=0))
+    return half[:, :big[-1] + 1] if len(big) else half[:, :1]
