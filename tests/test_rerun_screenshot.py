@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import pipeline.replay as replay_module
+import pipeline.chains as chains
 from pipeline.cli import main
-from pipeline.rerun_sink import ViewerServer
-from pipeline.testing import write_recording
+from pipeline.rerun_viewer import ViewerServer
+from pipeline.testing import stand_in_chains, write_recording
 from rerun_helpers import TORQUE_ONLY_RIG, HeadlessChromium, bench_channels, fake_stages, free_port
 
 CHROMIUM = "/usr/bin/chromium"
@@ -25,10 +25,15 @@ DEMO = Path(__file__).parent.parent / "recordings" / "torque_demo.mcap"
 SPEED_BLUE, TORQUE_RED = (31, 119, 180), (214, 39, 40)
 
 
-def pixels_near(png: bytes, rgb, tol: int = 14) -> int:
+def pixels_near(png: bytes, rgb, tol_deg: float = 8.0, min_saturation: int = 60) -> int:
+    """Pixels of ``rgb``'s hue (within ``tol_deg``), saturated: a line under the translucent grey
+    truth keeps its hue but not its exact colour, so the hue is what says it is drawn."""
     from PIL import Image
-    a = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
-    return int((np.abs(a - np.array(rgb)).max(axis=2) <= tol).sum())
+    hsv = np.asarray(Image.open(io.BytesIO(png)).convert("RGB").convert("HSV")).astype(int)
+    hue = int(np.asarray(Image.new("RGB", (1, 1), tuple(rgb)).convert("HSV"))[0, 0, 0])
+    d = np.abs(hsv[..., 0] - hue)
+    d = np.minimum(d, 256 - d)
+    return int(((d <= tol_deg * 256 / 360) & (hsv[..., 1] >= min_saturation) & (hsv[..., 2] >= 60)).sum())
 
 
 @pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="no /usr/bin/chromium")
@@ -37,7 +42,7 @@ def test_web_viewer_renders_the_torque_dashboard(tmp_path, monkeypatch):
     if real_chain:
         recording = DEMO
     else:
-        monkeypatch.setattr(replay_module, "build_stages", fake_stages)
+        monkeypatch.setattr(chains, "registered", stand_in_chains(fake_stages))
         recording = tmp_path / "bench.mcap"
         ch = bench_channels(0.5)
         del ch["/ecs1/code"]

@@ -6,6 +6,7 @@ from pipeline.chains import ChainSpec
 from pipeline.rig import Calibration, ProbeRig
 from pipeline.settings import SettingsError
 
+from .display import DISPLAY
 from .settings import DetectSettings, EstimateSettings, NumberingSettings, Response
 
 
@@ -34,6 +35,7 @@ def _calibrate(probe: ProbeRig, recording, options: dict) -> tuple[dict, str]:
 
 CHAIN = ChainSpec(
     name="clearance", table="clearance.probe",
+    display=DISPLAY,
     settings={"": (ProbeRig, DetectSettings, NumberingSettings, EstimateSettings),
               "calibration": (Calibration,), "response": (Response,)},
     build=_build,

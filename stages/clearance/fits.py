@@ -150,10 +150,13 @@ def fit_extremum(ring, lo, hi, c, sample, sign):
 
 
 @njit(cache=True, inline="always")
-def solve_normal4(s00, s01, s02, s03, s11, s12, s13, s22, s23, s33, r0, r1, r2, r3):
-    """Solve the symmetric positive definite 4 × 4 system ``S·x = r`` (the upper triangle
-    given) by Cholesky, unrolled; returns (ok, x0, x1, x2, x3), ok False when S is not
-    positive definite."""
+def solve_normal4(upper, rhs):
+    """Solve the symmetric positive definite 4 × 4 system ``S·x = r`` by Cholesky, unrolled:
+    ``upper`` the upper triangle of S row by row (s00, s01, s02, s03, s11, s12, s13, s22, s23,
+    s33), ``rhs`` (r0, r1, r2, r3), both tuples; returns (ok, x0, x1, x2, x3), ok False when S is
+    not positive definite."""
+    s00, s01, s02, s03, s11, s12, s13, s22, s23, s33 = upper
+    r0, r1, r2, r3 = rhs
     if s00 <= 0.0:
         return False, 0.0, 0.0, 0.0, 0.0
     l00 = math.sqrt(s00)
@@ -258,7 +261,8 @@ def fit_dip(ring, lo, hi, vertex, base, p, tab):
         r1 += j1 * e
         r2 += j2 * e
         r3 += j3 * e
-    ok, db, da, dt, dw = solve_normal4(s00, s01, s02, s03, s11, s12, s13, s22, s23, s33, r0, r1, r2, r3)
+    ok, db, da, dt, dw = solve_normal4((s00, s01, s02, s03, s11, s12, s13, s22, s23, s33),
+                                       (r0, r1, r2, r3))
     if not ok:
         return False, t0, bottom
     b += db

@@ -203,8 +203,8 @@ def number_kernel(pos, ref, period, period0, count, settings, state):
                 st.period += (dt - st.period) / blades
             st.last_pos = p
         if prm.use_opr:
-            if not _pulse_number(e, p, ref[e], period[e], period0[e], count[e], prm, st, gain,
-                                 blade, rev, keep):
+            if not _pulse_number(e, p, (ref[e], period[e], period0[e], count[e]), prm, st, gain,
+                                 (blade, rev, keep)):
                 continue
         else:
             b = st.blade + k
@@ -217,9 +217,12 @@ def number_kernel(pos, ref, period, period0, count, settings, state):
 
 
 @njit(cache=True)
-def _pulse_number(e, p, ref, period, period0, count, prm, st, gain, blade, rev, keep):
-    """Number passage ``e`` from the pulse (``st.phase`` learnt); returns False when it is
-    dropped (spurious or doubled; counted) or cannot be numbered (no edge known)."""
+def _pulse_number(e, p, edge, prm, st, gain, out):
+    """Number passage ``e`` at ``p`` from the pulse (``st.phase`` learnt): ``edge`` its last
+    edge (ref, period, period0, count), ``out`` the (blade, rev, keep) arrays it writes; returns
+    False when it is dropped (spurious or doubled; counted) or cannot be numbered (no edge known)."""
+    ref, period, period0, count = edge
+    blade, rev, keep = out
     blades = prm.blades
     if ref != ref:  # before the first edge: placed from it, in the revolution before it
         ref, count, period, period0 = st.first_edge, 1.0, st.first_period, np.nan

@@ -4,8 +4,9 @@ from pipeline.chains import ChainSpec
 from pipeline.rig import TorqueRig
 from pipeline.settings import SettingsError
 
+from .display import DISPLAY
 from .model import rig_inertia_factor
-from .settings import PhaseSettings, SeparateSettings, TorqueOutput, TrackerSettings
+from .settings import PhaseSettings, SeparateSettings, StiffnessSettings, TorqueOutput, TrackerSettings
 
 
 def _build(section):
@@ -28,8 +29,9 @@ def _check(section: TorqueRig) -> None:
 
 CHAIN = ChainSpec(
     name="torque", table="torque",
+    display=DISPLAY,
     settings={"": (TorqueRig, TorqueOutput, SeparateSettings, PhaseSettings),
-              "tracker": (TrackerSettings,)},
+              "tracker": (TrackerSettings,), "stiffness": (StiffnessSettings,)},
     build=_build,
     inputs=lambda r: [("torque.tach_gearbox", r.tach_gearbox), ("torque.tach_turbine", r.tach_turbine)],
     analog=lambda r: [r.tach_gearbox, r.tach_turbine],
