@@ -7,7 +7,7 @@ from pipeline.rig import Calibration, ProbeRig
 from pipeline.settings import SettingsError
 
 from .display import DISPLAY
-from .settings import DetectSettings, EstimateSettings, NumberingSettings
+from .settings import DetectSettings, EstimateSettings, NumberingSettings, Response
 
 
 def _build(section):
@@ -37,7 +37,7 @@ CHAIN = ChainSpec(
     name="clearance", table="clearance.probe",
     display=DISPLAY,
     settings={"": (ProbeRig, DetectSettings, NumberingSettings, EstimateSettings),
-              "calibration": (Calibration,)},
+              "calibration": (Calibration,), "response": (Response,)},
     build=_build,
     inputs=lambda p: [(f"probe {p.name} topic", p.topic)]
     + ([(f"probe {p.name} opr_topic", p.opr_topic)] if p.opr_topic else []),
