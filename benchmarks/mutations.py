@@ -30,7 +30,8 @@ REPO = Path(__file__).resolve().parents[1]
 #: seeds and the integrated dynamics in test_sim_*), per chain: a mutation runs its chain's
 TORQUE_TESTS = ("tests/test_torque_chain.py", "tests/test_torque_realisations.py",
                 "tests/test_sim_truth.py", "tests/test_sim_torque.py")
-CLEARANCE_TESTS = ("tests/test_clearance.py", "tests/test_clearance_commands.py",
+CLEARANCE_TESTS = ("tests/test_clearance_calibration_curve.py", "tests/test_clearance.py",
+                   "tests/test_clearance_commands.py",
                    "tests/test_clearance_heldout.py", "tests/test_sim_clearance.py", "tests/test_influence.py")
 
 
