@@ -3,9 +3,10 @@
 One **Clearance <probe>** tab per probe of the rig, and per probe seen only in the data: the
 raw code with the detected blade and gap extremes as points, baseline and threshold; ΔC; the
 clearance of each blade as its own line (``/clearance/<probe>/clearance/blade_07``) with the
-block means as points; the blade × revolution clearance map of the last revolutions; the
-sensor temperature ``a``; the once-per-revolution channel — each beside the simulator's truth
-when the recording holds one.
+block means as points; the uncorrected clearance, the neighbour correction per blade and block,
+the neighbour response κ_k; the blade × revolution clearance map of the
+last revolutions; the sensor temperature ``a``; the once-per-revolution channel — each beside the
+simulator's truth when the recording holds one.
 """
 
 from __future__ import annotations
@@ -48,6 +49,11 @@ def probe_tab(p: str, entities: set[str], sections: tuple, known: list[str]) -> 
                        f"{c}/blade_mean/delta_code", f"{t}/passages/delta_code"], "series"),
         ("Clearance per blade (mm)", [f"{c}/clearance/**", f"{c}/blade_mean/clearance_mm",
                                       f"{t}/clearance/**"], "series"),
+        ("Uncorrected clearance, before the neighbours' compensation (mm)",
+         [f"{c}/uncorrected/clearance_mm", f"{t}/clearance/**"], "series"),
+        ("Neighbour correction per blade and block: compensated − uncorrected (mm)",
+         [f"{c}/correction/clearance_mm"], "series"),
+        ("Neighbour response κ_k per block (code)", [f"{c}/response/delta_code"], "series"),
         ("Clearance map: blade × revolution (mm)", [f"{c}/clearance_map"], "tensor"),
         ("Truth clearance map (mm)", [f"{t}/clearance_map"], "tensor"),
         ("Sensor temperature a", [f"{c}/temperature", f"{t}/temperature"], "series"),
