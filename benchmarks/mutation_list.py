@@ -25,17 +25,21 @@ TORQUE = [
     Mutation("twist_divides_by_n_minus_1", "δα = (ψ − ψ0)/(n − 1) instead of /n (eq. 16)", (
         Edit(_STEPS, "value = (psi + 2.0 * math.pi * st.wraps - cfg.psi0) / teeth",
              "value = (psi + 2.0 * math.pi * st.wraps - cfg.psi0) / (teeth - 1)"),)),
+    Mutation("psi0_added", "δα = (ψ + ψ0)/n: the phase at zero torque added, not subtracted "
+             "(eq. 16)", (
+                 Edit(_STEPS, "value = (psi + 2.0 * math.pi * st.wraps - cfg.psi0) / teeth",
+                      "value = (psi + 2.0 * math.pi * st.wraps + cfg.psi0) / teeth"),)),
     Mutation("speed_over_n_minus_1_teeth", "the speed 2π over n − 1 teeth' duration, not a "
              "revolution's (off by one in the ring)", (
-                 Edit(_STEPS, "t_old = rings[n_ring % (teeth + 1)].t_gearbox",
-                      "t_old = rings[(n_ring + 1) % (teeth + 1)].t_gearbox"),)),
+                 Edit(_STEPS, "t_old = rings[st.time_slot].t_gearbox",
+                      "t_old = rings[wrap(st.time_slot + 1, teeth + 1)].t_gearbox"),)),
     Mutation("pattern_of_the_next_tooth", "the learnt tooth-pitch pattern of tooth j + 1 removed "
              "from tooth j", (
-                 Edit("stages/torque/teeth.py", "return fine - (rings[w % teeth].pattern",
-                      "return fine - (rings[(w + 1) % teeth].pattern"),)),
+                 Edit("stages/torque/teeth.py", "return fine - (rings[w_n].pattern",
+                      "return fine - (rings[(w_n + 1) % teeth].pattern"),)),
     Mutation("torque_not_masked", "torque M = c·δα written where the reading is flagged invalid", (
-        Edit("stages/torque/combine.py", "torque = np.where(valid == 0, c.samples * twist.samples, np.nan)",
-             "torque = c.samples * twist.samples"),)),
+        Edit("stages/torque/combine.py", "torque[k] = c[k] * twist[k] if v == 0 else np.nan",
+             "torque[k] = c[k] * twist[k]"),)),
     Mutation("tracker_steps_away", "the search tracker's step of eq. 20 with its sign turned", (
         Edit("stages/torque/tracker.py", "nu = min(max(nu + a * delta_rel * nu * move, f_min), f_max)",
              "nu = min(max(nu - a * delta_rel * nu * move, f_min), f_max)"),)),
@@ -59,6 +63,9 @@ CLEARANCE = [
     Mutation("temperature_not_cancelled", "Δq = −q_I: the gap's q_II not subtracted, so the "
              "sensor's temperature term a stays in", (
                  Edit("stages/clearance/estimate.py", "dq[e] = qgap[e] - qi", "dq[e] = -qi"),)),
+    Mutation("gap_sum_not_mean", "q_II as the sum of the gaps on both sides of a passage, not "
+             "their mean", (
+                 Edit("stages/clearance/estimate.py", "qgap[e] = s / m", "qgap[e] = s"),)),
     Mutation("pchip_segment_off_by_one", "the calibration's cubic evaluated on the next "
              "segment", (
                  Edit("stages/clearance/estimate.py",
