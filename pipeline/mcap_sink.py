@@ -5,15 +5,20 @@ samples (at most ``max_samples``, and at most ``max_span_s`` of recording time).
 whole seconds of the signal's grid, and each time the recording time written passes a whole
 second the MCAP chunk in progress is finished and the file flushed, so that a replay killed at
 any moment leaves a file readable (linearly, see :mod:`pipeline.mcap_scan`) up to the last
-second or so. Problems found in the recording go to ``/diagnostics`` as JSON messages
-(:mod:`pipeline.diagnostics`). The rig and the command line travel in the file: the rig as the
-``rig.toml`` attachment, the command as metadata.
+second or so; the header, the rig and the metadata are on disk from the start. Messages go into
+the file in log-time order: each waits until no topic being written can still give an earlier
+one (topics lag one another by the chains' latencies; an ``expect``-ed topic not begun yet, as a
+smoother's output, holds them back for up to ``STALE_S`` of recording). Problems found in the recording go to
+``/diagnostics`` as JSON messages (:mod:`pipeline.diagnostics`). The rig and the command line
+travel in the file: the rig as the ``rig.toml`` attachment (its times are 0, so that the same
+data make the same file), the command as metadata. The file is locked while it is written
+(:func:`pipeline.paths.open_output`).
 """
 
 from __future__ import annotations
 
+import heapq
 import math
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +30,7 @@ from .chunk import NS_PER_S, Chunk, EventChunk, index_to_ns
 from .codec import encode_passages, encode_sample_parts
 from .diagnostics import DIAGNOSTIC_SCHEMA, DIAGNOSTIC_SCHEMA_NAME, DIAGNOSTICS_TOPIC, Diagnostic
 from .mcap_source import RIG_ATTACHMENT
+from .paths import open_output
 from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK
 
 #: a topic not written for this long (recording time) no longer holds back the flushes
@@ -48,8 +54,14 @@ class _Buffer:
     origin_ns: int = 0
     dtype: np.dtype | None = None
     sequence: int = 0
-    end_ns: int | None = None   # end of the last samples handed in
+    end_ns: int | None = None   # end of the last samples (or passage) handed in
     limit: int = 0              # the index at which the message in progress ends
+
+    def next_ns(self) -> int | None:
+        """The earliest log time this topic can still write (None: nothing handed in yet)."""
+        if self.count:
+            return index_to_ns(self.origin_ns, self.start, self.rate_hz)
+        return self.end_ns
 
 
 class McapSink:
@@ -57,11 +69,16 @@ class McapSink:
 
     def __init__(self, path: str | Path, *, rig_text: str | None = None, command: str | None = None,
                  source: str | None = None, topics=None, compression: str = "lz4",
-                 max_samples: int = MAX_SAMPLES, max_span_s: float = MAX_SPAN_S):
+                 max_samples: int = MAX_SAMPLES, max_span_s: float = MAX_SPAN_S, expect=()):
+        """``topics``: write only these; ``expect``: the topics the sink will be given (a chain's
+        outputs), so that one whose first samples come late (a smoother's lag) is waited for,
+        up to ``STALE_S`` of recording, before later messages are written."""
         self.path = Path(path)
         self.topics = None if topics is None else set(topics)
+        self.expect = set(expect)
+        self._first_ns: int | None = None    # log time of the first data handed in
         self.max_samples, self.max_span_s = max_samples, max_span_s
-        self._file = open(self.path, "wb")
+        self._file = open_output(self.path)
         self._writer = Writer(self._file, compression=COMPRESSION[compression], chunk_size=CHUNK_BYTES)
         self._writer.start(profile="", library=f"rotorscope {__version__}")
         self._schema = {
@@ -72,7 +89,8 @@ class McapSink:
         self._diagnostics: int | None = None
         self._synced_s: int | None = None   # whole seconds of recording on disk
         self.written_ns: int | None = None  # latest recording time handed to the writer
-        now = time.time_ns()
+        self._held: list[tuple[int, int, int, bytes, int]] = []   # messages waiting, by log time
+        self._serial = 0
         meta = {"version": __version__}
         if command:
             meta["command"] = command
@@ -80,7 +98,8 @@ class McapSink:
             meta["source"] = source
         self._writer.add_metadata("rotorscope", meta)
         if rig_text is not None:
-            self._writer.add_attachment(now, 0, RIG_ATTACHMENT, "application/toml", rig_text.encode())
+            self._writer.add_attachment(0, 0, RIG_ATTACHMENT, "application/toml", rig_text.encode())
+        self._writer.flush()   # a replay killed at once still leaves a file that says what it was
         self._closed = False
 
     def _channel(self, topic: str, schema: str) -> int:
@@ -110,6 +129,8 @@ class McapSink:
             b = self._buffers[item.signal] = _Buffer(self._channel(item.signal, SAMPLE_CHUNK))
         if not len(item):
             return
+        if self._first_ns is None:
+            self._first_ns = item.t0_ns
         dtype = item.samples.dtype
         if b.count and (item.start != b.start + b.count or dtype != b.dtype
                         or item.rate_hz != b.rate_hz or item.unit != b.unit):
@@ -147,8 +168,8 @@ class McapSink:
         """
         if self.written_ns is None:
             return None
-        active = [b.end_ns for b in self._buffers.values()
-                  if b.end_ns is not None and b.end_ns >= self.written_ns - STALE_S * NS_PER_S]
+        active = [b.end_ns for b in self._buffers.values() if b.dtype is not None
+                  and b.end_ns is not None and b.end_ns >= self.written_ns - STALE_S * NS_PER_S]
         return min(active) if active else self.written_ns
 
     def _sync(self, t_ns: int, origin_ns: int) -> None:
@@ -161,6 +182,7 @@ class McapSink:
             self._synced_s = s
         elif s > self._synced_s or (self.written_ns - origin_ns) // NS_PER_S > self._synced_s + 1:
             self._synced_s = max(s, self._synced_s + 1)
+            self._release()
             self._writer.flush()
 
     def write_diagnostic(self, d: Diagnostic, origin_ns: int | None) -> None:
@@ -169,16 +191,40 @@ class McapSink:
             sid = self._writer.register_schema(DIAGNOSTIC_SCHEMA_NAME, "jsonschema", DIAGNOSTIC_SCHEMA)
             self._diagnostics = self._writer.register_channel(DIAGNOSTICS_TOPIC, "json", sid)
         t = max(0, d.t_ns)
-        self._writer.add_message(self._diagnostics, t, d.to_json(origin_ns), t)
+        self._hold(self._diagnostics, t, d.to_json(origin_ns), 0)
+        self._release()
 
     def _flush(self, b: _Buffer) -> None:
         if not b.count:
             return
         t0 = index_to_ns(b.origin_ns, b.start, b.rate_hz)
-        self._writer.add_message(b.channel_id, t0, encode_sample_parts(t0, b.rate_hz, b.unit, b.parts), t0,
-                                 b.sequence)
+        self._hold(b.channel_id, t0, encode_sample_parts(t0, b.rate_hz, b.unit, b.parts), b.sequence)
         b.sequence += 1
         b.parts, b.count = [], 0
+        self._release()
+
+    def _hold(self, channel_id: int, log_time: int, data: bytes, sequence: int) -> None:
+        heapq.heappush(self._held, (log_time, self._serial, channel_id, data, sequence))
+        self._serial += 1
+
+    def _watermark(self) -> int | None:
+        """The log time up to which no topic being written can still give a message (None: any)."""
+        stale = (self.written_ns or 0) - STALE_S * NS_PER_S
+        nexts = [n for b in self._buffers.values()
+                 if (n := b.next_ns()) is not None and (b.end_ns or 0) >= stale]
+        waiting = any((b := self._buffers.get(t)) is None or b.next_ns() is None for t in self.expect)
+        if waiting and self._first_ns is not None and self._first_ns >= stale:
+            nexts.append(self._first_ns)    # an expected topic has not begun: it may begin there
+        if nexts:
+            return min(nexts)
+        return -1 if self._buffers else None   # topics registered but none has data yet: hold
+
+    def _release(self, everything: bool = False) -> None:
+        """Write the held messages no topic being written can still precede."""
+        upto = None if everything else self._watermark()
+        while self._held and (upto is None or self._held[0][0] <= upto):
+            t, _, cid, data, seq = heapq.heappop(self._held)
+            self._writer.add_message(cid, t, data, t, seq)
 
     def _write_events(self, ev: EventChunk) -> None:
         b = self._buffers.get(ev.signal)
@@ -189,18 +235,25 @@ class McapSink:
         cols = dict(ev.fields)
         cols["t_ns"] = ev.t_ns
         t0 = int(cols["t_ns"][0])
-        self._writer.add_message(b.channel_id, t0, encode_passages(cols), t0, b.sequence)
+        if self._first_ns is None:
+            self._first_ns = t0
+        self._hold(b.channel_id, t0, encode_passages(cols), b.sequence)
         b.sequence += 1
+        b.end_ns = int(cols["t_ns"][-1]) + 1
+        self._release()
         self._sync(int(cols["t_ns"][-1]), ev.origin_ns)
 
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
-        for b in self._buffers.values():
-            self._flush(b)
-        self._writer.finish()
-        self._file.close()
+        try:
+            for b in self._buffers.values():
+                self._flush(b)
+            self._release(everything=True)
+            self._writer.finish()
+        finally:
+            self._file.close()
 
     def __enter__(self):
         return self

@@ -10,12 +10,9 @@ about its recording, shared with :class:`pipeline.follow.FollowSource`.
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict
+from collections import Counter
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
-
-from mcap.reader import make_reader
 
 from .chunk import Chunk, EventChunk, NS_PER_S
 from .codec import CodecError, decode_samples
@@ -23,18 +20,16 @@ from .diagnostics import Coalescer, Diagnostic
 from .errors import UserError
 from .mcap_records import MAGIC
 from .mcap_scan import McapScan, Problem, time_ordered
+from .mcap_summary import read_summary
 from .proto import BLADE_PASSAGES, SAMPLE_CHUNK
 from .quality import QualityConfig
-from .rechunk import ChannelState, Rechunker
+from .rechunk import ChannelState, Rechunker, message_problem
 
 RIG_ATTACHMENT = "rig.toml"
 #: messages are assumed shorter than this when seeking to ``--start``
 MAX_MESSAGE_SPAN_NS = 10 * NS_PER_S
 #: a channel ending this much (or one message span) before the others is reported
 MIN_EARLY_END_NS = NS_PER_S // 20
-#: the data's end is taken from this many of the last messages (the summary knows only when the
-#: last messages start, not how many samples they hold)
-END_MESSAGES = 64
 
 
 class RecordingError(UserError, ValueError):
@@ -75,6 +70,7 @@ class RecordingReader:
         self.channels: dict[str, ChannelState] = {}  # what was read of each channel
         self.diagnostics: list[Diagnostic] = []
         self.position_ns: int | None = None          # the latest message time read
+        self.message_counts: Counter[str] = Counter()  # messages read per topic, any schema
 
     @property
     def rig_text(self) -> str | None:
@@ -86,6 +82,12 @@ class RecordingReader:
         if self.origin_ns is None or self.end_ns is None:
             return 0.0
         return (self.end_ns - self.origin_ns) / NS_PER_S
+
+    def seconds_read(self) -> float:
+        """Recording time from the origin to the latest message read."""
+        if self.origin_ns is None or self.position_ns is None:
+            return 0.0
+        return (self.position_ns - self.origin_ns) / NS_PER_S
 
     def sample_topics(self) -> list[str]:
         return [t for t, s in self.available.items() if s == SAMPLE_CHUNK]
@@ -135,72 +137,13 @@ class McapSource(RecordingReader):
         self._read_summary()
         self._check_topics()
 
-    # -- the summary ---------------------------------------------------------------------
     def _read_summary(self) -> None:
+        """The summary's channels, time span, attachments and metadata (:mod:`pipeline.mcap_summary`)."""
         with _open(self.path) as f:
-            self.summary = None
-            try:
-                self.summary = make_reader(f).get_summary()
-            except Exception:  # no footer, or a damaged summary: read linearly
-                self.summary = None
-            if self.summary is not None and self.summary.chunk_indexes:
-                s = self.summary
-                for ch in s.channels.values():
-                    schema = s.schemas.get(ch.schema_id)
-                    self.available[ch.topic] = schema.name if schema else ""
-                self.origin_ns = min(c.message_start_time for c in s.chunk_indexes)
-                self.end_ns = max(c.message_end_time for c in s.chunk_indexes)
-                self.end_ns = max(self.end_ns, self._data_end_ns(f))
-                self.attachments = self._read_attachments(f)
-                self.metadata = self._read_metadata(f)
-            else:
-                self.summary = None
-                self._scan_channels(f)
-
-    def _data_end_ns(self, f) -> int:
-        """End of the samples of the last messages (the summary knows only when they start)."""
-        end = 0
-        f.seek(0)
-        try:
-            for n, (schema, _, m) in enumerate(make_reader(f).iter_messages(reverse=True)):
-                if n >= END_MESSAGES:
-                    break
-                if schema is not None and schema.name == SAMPLE_CHUNK:
-                    t0, rate, _, x = decode_samples(m.data)
-                    if rate > 0 and math.isfinite(rate):
-                        end = max(end, t0 + round(len(x) * NS_PER_S / rate))
-        except Exception:  # a damaged tail: the messages' start times will do
-            pass
-        return end
-
-    def _scan_channels(self, f) -> None:
-        """No usable summary (a logger that died): channels and time span by a linear scan."""
-        scan = McapScan(f)
-        for g in scan.linear():
-            t0, t1 = g.start_ns, g.end_ns
-            self.origin_ns = t0 if self.origin_ns is None else min(self.origin_ns, t0)
-            self.end_ns = t1 if self.end_ns is None else max(self.end_ns, t1)
-        for topic, sid in scan.channels.values():
-            self.available[topic] = scan.schemas.get(sid, "")
-        self.attachments, self.metadata = scan.attachments, scan.metadata
-
-    def _read_attachments(self, f) -> dict[str, bytes]:
-        f.seek(0)
-        try:
-            return {a.name: a.data for a in make_reader(f).iter_attachments()}
-        except Exception:  # damaged index: find them by scanning
-            f.seek(0)
-            scan = McapScan(f)
-            for _ in scan.linear():
-                pass
-            return scan.attachments
-
-    def _read_metadata(self, f) -> dict[str, dict[str, str]]:
-        f.seek(0)
-        try:
-            return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
-        except Exception:
-            return {}
+            info = read_summary(f)
+        self.summary, self.index_problem = info.summary, info.index_problem
+        self.available, self.origin_ns, self.end_ns = info.available, info.origin_ns, info.end_ns
+        self.attachments, self.metadata = info.attachments, info.metadata
 
     def _check_topics(self) -> None:
         if self.topics is None:
@@ -249,7 +192,7 @@ class McapSource(RecordingReader):
     def __iter__(self) -> Iterator[Chunk | EventChunk]:
         topics = self.topics if self.topics is not None else [
             t for t, s in self.available.items() if s in (SAMPLE_CHUNK, BLADE_PASSAGES)]
-        self.channels, self.diagnostics = {}, []
+        self.channels, self.diagnostics, self.message_counts = {}, [], Counter()
         self._coalesce = Coalescer(self._report)
         if self.origin_ns is None:
             with _open(self.path) as f:
@@ -258,6 +201,8 @@ class McapSource(RecordingReader):
             self._coalesce.flush()
             self._report(Diagnostic("no_data", "", 0, "no message could be read"))
             return
+        if self.index_problem:
+            self._report(Diagnostic("corrupt", "", self.origin_ns, self.index_problem))
         origin = self.origin_ns
         lo_ns = None if self.start_s is None else origin + round(self.start_s * NS_PER_S)
         hi_ns = None if self.end_s is None else origin + round(self.end_s * NS_PER_S)
@@ -283,6 +228,7 @@ class McapSource(RecordingReader):
                                             f"{m.channel_id}, whose definition was lost: skipped")
                     continue
                 topic = ch[0]
+                self.message_counts[topic] += 1
                 if topic not in wanted:
                     continue
                 if m.log_time > self.position_ns + self._coalesce.merge_ns:
@@ -317,7 +263,8 @@ class McapSource(RecordingReader):
                                         " s before the other channels' end", last - e))
 
     def rates(self, topics: Iterable[str]) -> dict[str, float]:
-        """The rate of each SampleChunk topic, from its first readable message."""
+        """The rate of each SampleChunk topic, from its first readable message (the first one
+        the source keeps: :func:`pipeline.rechunk.message_problem`)."""
         want = {t for t in topics if self.available.get(t) == SAMPLE_CHUNK}
         out: dict[str, float] = {}
         if not want or self.origin_ns is None:
@@ -328,10 +275,10 @@ class McapSource(RecordingReader):
                 topic = scan.channels.get(m.channel_id, ("", 0))[0]
                 if topic in want and topic not in out:
                     try:
-                        rate = decode_samples(m.data).rate_hz
+                        t0, rate, _, _ = decode_samples(m.data)
                     except CodecError:
                         continue
-                    if rate > 0 and math.isfinite(rate):
+                    if message_problem(t0, rate, m.log_time, self.origin_ns) is None:
                         out[topic] = rate
                     if len(out) == len(want):
                         break
@@ -349,30 +296,4 @@ class McapSource(RecordingReader):
         return min(1.0, max(0.0, (at - lo) / (hi - lo)))
 
 
-def describe(path: str | Path) -> dict:
-    """Everything ``rotorscope info`` prints: channels with rates, durations and gaps; the rig."""
-    src = McapSource(path)
-    if src.origin_ns is None:
-        raise RecordingError(f"{src.path}: no message could be read")
-    for _ in src:
-        pass
-    chans = []
-    for topic, schema in src.available.items():
-        st = src.channels.get(topic)
-        row = {"topic": topic, "schema": schema, "messages": 0, "samples": 0}
-        if st is not None:
-            row.update(messages=st.messages, samples=st.samples, rate_hz=st.rate_hz, unit=st.unit,
-                       dtype=st.dtype, gaps=st.gaps, overlaps=st.overlaps)
-            if schema == SAMPLE_CHUNK and st.first_index is not None:
-                row["start_s"] = st.first_index / st.rate_hz
-                row["duration_s"] = (st.next_index - st.first_index) / st.rate_hz
-        chans.append(row)
-    return {"path": str(src.path), "origin_ns": src.origin_ns, "duration_s": src.duration_s,
-            "channels": chans, "attachments": {k: len(v) for k, v in src.attachments.items()},
-            "metadata": src.metadata, "rig_text": src.rig_text,
-            "indexed": src.summary is not None,
-            "diagnostics": [{**asdict(d), "time_s": d.time_s(src.origin_ns or 0)}
-                            for d in src.diagnostics]}
-
-
-__all__ = ["McapSource", "RIG_ATTACHMENT", "RecordingError", "RecordingReader", "describe"]
+__all__ = ["McapSource", "RIG_ATTACHMENT", "RecordingError", "RecordingReader"]
