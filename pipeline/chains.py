@@ -46,6 +46,8 @@ class ChainSpec:
     #: table, one line to print); options: ``start_s``, ``end_s`` (a steady segment) if given
     calibrate: Callable[[Any, Any, dict], tuple[dict, str]] | None = None
     display: ChainDisplay | None = None              # what the chain shows in the rerun viewer
+    #: lines for the end of a replay from the chain's stages after the run (valid shares, counts)
+    summary: Callable[[list[Stage]], list[str]] | None = None
 
 
 @functools.cache

@@ -39,6 +39,7 @@ class ReplayStats:
     wall_s: float
     samples_in: int
     problems: Counter = field(default_factory=Counter)   # diagnostics by kind
+    summary: list[str] = field(default_factory=list)     # the chains' lines (ChainSpec.summary)
 
     @property
     def realtime_factor(self) -> float:
@@ -115,7 +116,8 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
     if follow and (start_s is not None or end_s is not None):
         raise UserError("a followed recording is read whole: no --start/--end with --follow")
     plan = recording if isinstance(recording, ReplayPlan) else plan_replay(recording, rig)
-    stages = plan.stages()
+    built = [(chain, chain.build()) for chain in plan.chains]
+    stages = [st for _, chain_stages in built for st in chain_stages]
     written = written_topics(plan, stages, raw)
     check_request(plan, None if follow else start_s, end_s, topics, written)
     problems = Problems(plan.origin_ns, stream=stderr)
@@ -167,7 +169,8 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
     progress.done()
     if follow:
         lo, hi = 0.0, source.duration_s
-    return ReplayStats(max(0.0, hi - lo), time.perf_counter() - t0, n_in, problems.kinds)
+    lines = [line for chain, st in built if chain.spec.summary for line in chain.spec.summary(st)]
+    return ReplayStats(max(0.0, hi - lo), time.perf_counter() - t0, n_in, problems.kinds, lines)
 
 
 def _feed(source, pipe: Pipeline, chain_inputs: set[str], raw: bool, raw_sinks: list,

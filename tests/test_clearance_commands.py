@@ -49,6 +49,7 @@ def test_simulate_then_replay_end_to_end(tmp_path, capsys):
     assert main(["simulate", "clearance", "--out", str(rec), "--seed", "321", "--duration", "0.2",
                  "--blades", "56", "--pitch", "19", "--rpm", "12500", "--clearance", "1.1",
                  "--clearance-end", "0.9"]) == 0
+    capsys.readouterr()                    # what simulate printed
     assert main(["replay", str(rec), "--out", str(res), "--quiet"]) == 0
     assert capsys.readouterr().err == ""   # nothing dropped, nothing to report
     signals, tables = load(rec)

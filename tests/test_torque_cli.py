@@ -47,11 +47,11 @@ def replayed(tmp_path_factory):
     assert main(["simulate", "torque", "--scenario", str(scen), "--out", str(rec)]) == 0
     assert main(["replay", str(rec), "--out", str(res), "--quiet"]) == 0
     r, t = collect(McapSource(res)), collect(McapSource(rec))
-    return r, {k: v[::2] for k, v in t.items() if k.startswith("/truth/")}
+    return r, {k: v[::2] for k, v in t.items() if k.startswith("/truth/")}, rec
 
 
 def test_simulate_then_replay_scores_against_truth(replayed):
-    r, truth = replayed
+    r, truth, _ = replayed
     for topic in ("speed", "twist", "frequency", "stiffness", "torque", "valid", "causal/frequency",
                   "causal/twist", "causal/torque", "causal/valid"):
         assert len(r[f"/torque/{topic}"]) == 1600, topic
@@ -65,6 +65,23 @@ def test_simulate_then_replay_scores_against_truth(replayed):
     valid = r["/torque/valid"][after]
     assert F.valid_share(valid) >= LIMITS_E2E["valid"]
     assert np.array_equal(np.isnan(r["/torque/torque"]), r["/torque/valid"] != 0)
+
+
+def test_reading_causal_puts_the_causal_reading_on_the_contract_topics(replayed, tmp_path, capsys):
+    """--reading causal (the default of --follow and --realtime): /torque/* is the causal reading,
+    the same numbers the smoothed replay wrote under /torque/causal/*; the results' rig says so,
+    and the summary gives each reading's share of valid torque."""
+    r, _, rec = replayed
+    res = tmp_path / "causal.mcap"
+    assert main(["replay", str(rec), "--out", str(res), "--reading", "causal"]) == 0
+    c = collect(McapSource(res))
+    for k in ("frequency", "stiffness", "twist", "torque", "valid"):
+        assert np.array_equal(c[f"/torque/{k}"], r[f"/torque/causal/{k}"], equal_nan=k != "valid"), k
+    assert not any(t.startswith("/torque/causal/") for t in c)
+    assert 'reading = "causal"' in McapSource(res).rig_text
+    share = 100 * F.valid_share(c["/torque/valid"])
+    lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("torque: ")]
+    assert lines == [f"torque: {share:.1f} % of 1600 outputs valid (/torque/valid)"]
 
 
 def test_calibrate_psi0_from_zero_torque_then_twist_is_right(tmp_path):

@@ -44,6 +44,10 @@ def add_arguments(p) -> None:
     p.add_argument("--compression", choices=["none", "lz4", "zstd"], default="lz4",
                    help="compression of the results file's chunks (default lz4: fast; zstd: "
                         "smaller, slower to write)")
+    p.add_argument("--reading", choices=["smoothed", "causal"],
+                   help="what /torque/* carries: the smoothed reading (lag_s late; the causal one "
+                        "beside it under /torque/causal/*) or the causal one alone; default: the "
+                        "rig's [torque] reading, causal with --follow or --realtime")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     rerun_options.add_arguments(p)
     follow.add_arguments(p)
@@ -105,6 +109,9 @@ def _check(args) -> None:
         if live:
             raise UserError(f"--{live[0].replace('_', '-')} replays one recording; a batch "
                             "writes DIR/NAME.results.mcap (--out-dir)")
+        if args.reading:
+            raise UserError("--reading is for one recording; a batch replays each with its "
+                            "rig's [torque] reading")
     elif args.jobs != 1 or args.dask:
         raise UserError("--jobs and --dask are for a batch of recordings")
 
@@ -131,7 +138,8 @@ def _run_one(args) -> int:
     if args.follow:
         from ..follow import wait_for_data
         wait_for_data(rec, args.follow_timeout)
-    plan = plan_replay(rec, args.rig)
+    plan = plan_replay(rec, _rig(rec, args.rig, args.reading
+                                 or ("causal" if args.follow or args.realtime else None)))
     check_request(plan, None if args.follow else args.start, args.end, args.topics,
                   written_topics(plan, plan.stages(), args.raw), each=True)
     live = RerunOutput(args, plan, command=command)
@@ -147,12 +155,33 @@ def _run_one(args) -> int:
                   "of recording", file=sys.stderr)
             return e.exit_status
         if not args.quiet:
+            for line in stats.summary:
+                print(line, file=sys.stderr)
             print(f"{out}: {stats.recording_s:.2f} s of recording in {stats.wall_s:.2f} s "
                   f"({stats.realtime_factor:.1f}x real time)", file=sys.stderr)
         live.finish()
     finally:
         live.stop()
     return 0
+
+
+def _rig(rec: Path, rig_path: Path | None, reading: str | None):
+    """The rig to replay with (``--rig`` or the attachment), its ``[torque] reading`` set to
+    ``reading`` if given (the results file's rig says so)."""
+    if reading is None:
+        return rig_path
+    import copy
+
+    from ..mcap_source import McapSource
+    from ..plan import recording_rig
+    from ..rig import dump_rig, parse_rig
+
+    rig = recording_rig(McapSource(rec), rig_path)
+    if rig.torque is None:
+        return rig
+    raw = copy.deepcopy(rig.raw)
+    raw["torque"]["reading"] = reading
+    return parse_rig(dump_rig(raw), f"the rig with [torque] reading = {reading!r}")
 
 
 def _run_batch(args) -> int:

@@ -28,6 +28,11 @@ def _check(probe: ProbeRig) -> None:
                             "transfer) is not monotone in clearance_mm")
 
 
+def _summary(stages) -> list[str]:
+    from .accounting import summary_lines
+    return summary_lines(stages)
+
+
 def _calibrate(probe: ProbeRig, recording, options: dict) -> tuple[dict, str]:
     from .calibrate import calibrate
     return calibrate(probe, recording, options)
@@ -47,4 +52,5 @@ CHAIN = ChainSpec(
                         f"{'calibrated' if p.calibration is not None else 'no calibration'}"
                         + (f", once-per-rev {p.opr_topic}" if p.opr_topic else "")),
     check=_check,
-    calibrate=_calibrate)
+    calibrate=_calibrate,
+    summary=_summary)

@@ -19,6 +19,17 @@ def _calibrate(section, recording, options):
     return calibrate(section, recording, options)
 
 
+def _summary(stages) -> list[str]:
+    """The share of valid torque of each reading (the replay's last lines)."""
+    from .combine import StiffnessTorque
+    out = []
+    for st in stages:
+        if isinstance(st, StiffnessTorque):
+            share = f"{100 * st.valid_seen / st.outputs_seen:.1f} %" if st.outputs_seen else "none"
+            out.append(f"torque: {share} of {st.outputs_seen} outputs valid ({st.outputs[1]})")
+    return out
+
+
 def _check(section: TorqueRig) -> None:
     ph = section.setting(PhaseSettings)
     for name in ("tooth_errors_gearbox_rad", "tooth_errors_turbine_rad"):
@@ -38,4 +49,5 @@ CHAIN = ChainSpec(
     describe=lambda t: (f"torque: {t.tach_gearbox} + {t.tach_turbine}, {t.teeth} teeth, psi0 "
                         f"{t.phase_offset_rad:.4f} rad, k_J {rig_inertia_factor(t):.4g} 1/(kg m^2)"),
     check=_check,
-    calibrate=_calibrate)
+    calibrate=_calibrate,
+    summary=_summary)

@@ -54,8 +54,11 @@ class StiffnessTorque(Stage):
                  torque: str = "/torque/torque", valid: str = "/torque/valid"):
         self.inputs = (twist, phase_flags, stiffness, lock)
         self.outputs = (torque, valid)
+        self.outputs_seen = self.valid_seen = 0   # for the replay's summary line
 
     def process(self, twist: Chunk, pflags: Chunk, c: Chunk, lock: Chunk) -> list[Chunk]:
         torque, valid = torque_kernel(twist.samples, pflags.samples, c.samples, lock.samples)
+        self.outputs_seen += len(valid)
+        self.valid_seen += int(np.count_nonzero(valid == 0))
         return [twist.derive(torque, signal=self.outputs[0], unit="N*m"),
                 twist.derive(valid, signal=self.outputs[1], unit="")]
