@@ -66,13 +66,8 @@ def _signed64(v: int) -> int:
     return v - (1 << 64) if v >= 1 << 63 else v
 
 
-def encode_samples(t0_ns: int, rate_hz: float, unit: str, samples: np.ndarray) -> bytes:
-    """Serialize a SampleChunk; f64, f32 and i32 arrays go to their own field."""
-    dt = samples.dtype.newbyteorder("<") if samples.dtype.byteorder == ">" else samples.dtype
-    field = _FIELD_OF_DTYPE.get(np.dtype(dt))
-    if field is None:
-        samples = samples.astype("<f8")
-        field = 4
+def _header(t0_ns: int, rate_hz: float, unit: str, field: int, n_bytes: int) -> bytes:
+    """A SampleChunk up to its samples' payload of ``n_bytes`` in ``field`` (none if 0)."""
     parts = []
     if t0_ns:
         parts.append(b"\x08" + _varint(int(t0_ns)))
@@ -81,10 +76,27 @@ def encode_samples(t0_ns: int, rate_hz: float, unit: str, samples: np.ndarray) -
     if unit:
         u = unit.encode()
         parts.append(b"\x1a" + _varint(len(u)) + u)
-    if len(samples):
-        payload = np.ascontiguousarray(samples, dtype=_SAMPLE_FIELD[field]).tobytes()
-        parts.append(bytes([field << 3 | 2]) + _varint(len(payload)) + payload)
+    if n_bytes:
+        parts.append(bytes([field << 3 | 2]) + _varint(n_bytes))
     return b"".join(parts)
+
+
+def encode_samples(t0_ns: int, rate_hz: float, unit: str, samples: np.ndarray) -> bytes:
+    """Serialize a SampleChunk; f64, f32 and i32 arrays go to their own field."""
+    return encode_sample_parts(t0_ns, rate_hz, unit, [samples])
+
+
+def encode_sample_parts(t0_ns: int, rate_hz: float, unit: str, parts: list[np.ndarray]) -> bytes:
+    """:func:`encode_samples` of the concatenation of ``parts`` (a non-empty list of arrays of
+    one dtype), the samples copied once, straight into the message."""
+    field = _FIELD_OF_DTYPE.get(parts[0].dtype)  # little-endian f64, f32 or i32 as they are
+    if field is None:
+        dt = parts[0].dtype
+        dt = dt.newbyteorder("<") if dt.byteorder == ">" else dt
+        field = _FIELD_OF_DTYPE.get(np.dtype(dt), 4)
+        parts = [np.concatenate(parts).astype(_SAMPLE_FIELD[field])]
+    parts = [np.ascontiguousarray(p) for p in parts]
+    return b"".join([_header(t0_ns, rate_hz, unit, field, sum(p.nbytes for p in parts)), *parts])
 
 
 def decode_samples(data: bytes) -> Samples:
@@ -156,7 +168,7 @@ def _decode_samples_runtime(data: bytes) -> Samples:
     return Samples(m.t0_ns, m.rate_hz, m.unit, nonempty[0] if nonempty else arrays[0])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, nogil=True)
 def _varints_encode(values):
     out = np.empty(len(values) * 10, dtype=np.uint8)
     k = 0
@@ -171,7 +183,7 @@ def _varints_encode(values):
     return out[:k]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, nogil=True)
 def _varints_decode(buf):
     out = np.empty(len(buf), dtype=np.int64)
     n = 0
@@ -191,7 +203,7 @@ def _varints_decode(buf):
     return out[:n]
 
 
-_VARINT_COLUMNS = {"blade", "revolution"}
+_VARINT_COLUMNS = {"blade", "revolution", "flags"}
 
 
 def encode_passages(columns: dict[str, np.ndarray]) -> bytes:
@@ -201,7 +213,7 @@ def encode_passages(columns: dict[str, np.ndarray]) -> bytes:
         col = columns.get(name)
         if col is None or not len(col):
             continue
-        if name in _VARINT_COLUMNS:
+        if name in _VARINT_COLUMNS:  # int32, int64 (two's complement) and uint32 varints
             payload = _varints_encode(np.asarray(col, dtype=np.int64)).tobytes()
         else:
             payload = np.ascontiguousarray(col, dtype=dt).tobytes()
@@ -230,7 +242,7 @@ def decode_passages(data: bytes) -> dict[str, np.ndarray]:
                 vals = _varints_decode(raw)
             except ValueError:
                 raise CodecError(f"truncated varint in {name}") from None
-            arr = vals.astype(np.int32) if name == "blade" else vals
+            arr = vals.astype(PASSAGE_FIELDS[name]) if name != "revolution" else vals
         else:
             dt = np.dtype(PASSAGE_FIELDS[name])
             if length % dt.itemsize:

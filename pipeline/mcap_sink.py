@@ -27,7 +27,7 @@ from mcap.writer import CompressionType, Writer
 
 from . import __version__
 from .chunk import NS_PER_S, Chunk, EventChunk, index_to_ns
-from .codec import encode_passages, encode_samples
+from .codec import encode_passages, encode_sample_parts
 from .diagnostics import DIAGNOSTIC_SCHEMA, DIAGNOSTIC_SCHEMA_NAME, DIAGNOSTICS_TOPIC, Diagnostic
 from .mcap_source import RIG_ATTACHMENT
 from .paths import open_output
@@ -56,6 +56,7 @@ class _Buffer:
     dtype: np.dtype | None = None
     sequence: int = 0
     end_ns: int | None = None   # end of the last samples (or passage) handed in
+    limit: int = 0              # the index at which the message in progress ends
 
     def next_ns(self) -> int | None:
         """The earliest log time this topic can still write (None: nothing handed in yet)."""
@@ -111,6 +112,19 @@ class McapSink:
         return self._writer.register_channel(topic, "protobuf", self._schema[schema])
 
     def write(self, item: Chunk | EventChunk) -> None:
+        b = self._buffers.get(item.signal)
+        if b is not None and b.count:  # the common case: more samples of the message in progress
+            x = item.samples
+            stop = item.start + len(x)
+            if (item.start == b.start + b.count < stop < b.limit and x.dtype == b.dtype
+                    and item.rate_hz == b.rate_hz and item.unit == b.unit):
+                b.parts.append(x)
+                b.count += len(x)
+                self._ended(b, item, stop)
+                return
+        self._write(item)
+
+    def _write(self, item: Chunk | EventChunk) -> None:
         if self.topics is not None and item.signal not in self.topics:
             return
         if isinstance(item, EventChunk):
@@ -135,15 +149,20 @@ class McapSink:
         while len(x):
             if not b.count:
                 b.start = k
-            limit = min(b.start + cap, _second_end(b.start, b.rate_hz))
+            b.limit = limit = min(b.start + cap, _second_end(b.start, b.rate_hz))
             take = min(len(x), limit - k)
             b.parts.append(x[:take])
             b.count += take
             x, k = x[take:], k + take
             if k >= limit:
                 self._flush(b)
+        self._ended(b, item, item.stop)
+
+    def _ended(self, b: _Buffer, item: Chunk, stop: int) -> None:
+        """``item``'s topic (buffer ``b``) now ends at index ``stop``: sync when that crosses a
+        whole second."""
         prev_end = b.end_ns
-        b.end_ns = index_to_ns(item.origin_ns, item.stop, item.rate_hz)
+        b.end_ns = index_to_ns(item.origin_ns, stop, item.rate_hz)
         if prev_end is None or (b.end_ns - item.origin_ns) // NS_PER_S != (prev_end - item.origin_ns) // NS_PER_S:
             self._sync(b.end_ns, item.origin_ns)  # whole seconds change only when a topic crosses one
 
@@ -184,9 +203,8 @@ class McapSink:
     def _flush(self, b: _Buffer) -> None:
         if not b.count:
             return
-        x = b.parts[0] if len(b.parts) == 1 else np.concatenate(b.parts)
         t0 = index_to_ns(b.origin_ns, b.start, b.rate_hz)
-        self._hold(b.channel_id, t0, encode_samples(t0, b.rate_hz, b.unit, x), b.sequence)
+        self._hold(b.channel_id, t0, encode_sample_parts(t0, b.rate_hz, b.unit, b.parts), b.sequence)
         b.sequence += 1
         b.parts, b.count = [], 0
         self._release()

@@ -5,7 +5,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
-from pipeline.codec import CodecError, decode_passages, decode_samples, encode_passages, encode_samples
+from pipeline.codec import (CodecError, decode_passages, decode_samples, encode_passages, encode_sample_parts,
+                           encode_samples)
 from pipeline.proto import PASSAGE_FIELDS, BladePassagesMsg, SampleChunkMsg
 
 FIELD = {np.dtype("<f8"): "samples_f64", np.dtype("<f4"): "samples_f32", np.dtype("<i4"): "samples_i32"}
@@ -36,6 +37,24 @@ def test_samples_match_runtime(t0, rate, unit, x):
     assert np.array_equal(d.samples, x, equal_nan=x.dtype.kind == "f")
 
 
+@settings(max_examples=200, deadline=None)
+@given(t0=st.integers(-2**63, 2**63 - 1) | st.just(0), rate=st.floats(1e-3, 1e9) | st.just(0.0),
+       unit=st.text(max_size=8), x=sample_arrays, cuts=st.lists(st.integers(0, 300), max_size=4),
+       step=st.sampled_from([1, 2]), swap=st.booleans())
+def test_sample_parts_match_runtime(t0, rate, unit, x, cuts, step, swap):
+    """The sink's path: a message of several parts (views, strided or big-endian too) is the
+    runtime's serialization of their concatenation, header defaults omitted as the runtime does."""
+    if swap:  # big-endian parts: written little-endian, as encode_samples writes them
+        x = x.astype(x.dtype.newbyteorder(">"))
+    parts = [p[::step] for p in np.split(x, sorted(c for c in cuts if c <= len(x)))]
+    whole = np.concatenate(parts).astype(x.dtype.newbyteorder("<"))
+    data = encode_sample_parts(t0, rate, unit, parts)
+    assert data == runtime_bytes(t0, rate, unit, whole) == encode_samples(t0, rate, unit, whole)
+    d = decode_samples(data)
+    assert (d.t0_ns, d.rate_hz, d.unit) == (t0, rate, unit)
+    assert np.array_equal(d.samples, whole, equal_nan=x.dtype.kind == "f")
+
+
 def test_unpacked_and_split_fields_decode_like_runtime():
     # an unpacked repeated double (wire type 1, one tag per value), as an old writer may send
     data = b"\x08\x05" + b"".join(b"\x21" + np.float64(v).tobytes() for v in (1.5, -2.0))
@@ -60,7 +79,7 @@ passage_columns = st.integers(0, 50).flatmap(lambda n: st.fixed_dictionaries({
     "t_ns": hnp.arrays(np.int64, n), "blade": hnp.arrays(np.int32, n),
     "revolution": hnp.arrays(np.int64, n), "code_blade": hnp.arrays(np.float64, n),
     "code_gap": hnp.arrays(np.float64, n), "delta_code": hnp.arrays(np.float64, n),
-    "clearance_mm": hnp.arrays(np.float64, n)}))
+    "clearance_mm": hnp.arrays(np.float64, n), "flags": hnp.arrays(np.uint32, n)}))
 
 
 @settings(max_examples=100, deadline=None)
@@ -73,3 +92,17 @@ def test_passages_match_runtime(cols):
     for name in PASSAGE_FIELDS:
         got = back.get(name, np.empty(0))
         assert np.array_equal(got, cols[name], equal_nan=True), name
+
+
+def test_flags_are_field_8_and_older_messages_still_decode():
+    """BladePassages.flags = 8 (uint32, packed varints) is an addition: a message of the fields
+    1-7 only (an older writer) decodes as before, without a flags column, in both codecs."""
+    cols = {"t_ns": np.array([5, 6], np.int64), "clearance_mm": np.array([0.9, 1.1]),
+            "flags": np.array([0, 2**31 + 512], np.uint32)}
+    m = BladePassagesMsg(**{k: v.tolist() for k, v in cols.items()})
+    assert encode_passages(cols) == m.SerializeToString()
+    assert BladePassagesMsg.DESCRIPTOR.fields_by_name["flags"].number == 8
+    back = decode_passages(m.SerializeToString())
+    assert back["flags"].dtype == np.uint32 and back["flags"].tolist() == cols["flags"].tolist()
+    old = BladePassagesMsg(t_ns=[5], clearance_mm=[0.9]).SerializeToString()
+    assert set(decode_passages(old)) == {"t_ns", "clearance_mm"}

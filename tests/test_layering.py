@@ -15,7 +15,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 #: what the simulators may import from ``stages``: the homes of the equations they integrate
-EQUATION_HOMES = {"stages.torque.model", "stages.clearance.circuit"}
+EQUATION_HOMES = {"stages.torque.model", "stages.clearance.circuit",
+                  "stages.clearance.response"}  # the joint model's reading kernel κ_k (issue 15)
 
 
 def module_name(path: Path, root: Path = ROOT) -> str:

@@ -17,4 +17,5 @@ REFERENCES = {"Separate": torque.separate, "PhaseDifference": torque.phase,
               "FrequencyTracker": tracker.tracker, "StiffnessTracker": stiffness.kalman,
               "TwistSmoother": stiffness.twist, "StiffnessTorque": stiffness.torque,
               "PassageDetector": clearance.detector,
-              "BladeNumbering": clearance.numbering, "ClearanceEstimator": clearance.estimator}
+              "BladeNumbering": clearance.numbering, "ClearanceEstimator": clearance.estimator,
+              "NeighbourCompensation": clearance.compensation}

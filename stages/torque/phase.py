@@ -61,6 +61,9 @@ PHASE_STATE = np.dtype((np.record, [
     ("pending_t", np.float64, (PENDING,)),   # their times
     ("pending_j", np.int64, (PENDING,)),     # their tooth indices
     ("ring_n", np.int64),                # teeth in the revolution ring
+    ("psi_slot", np.int64),              # ring_n mod n: the slot of the next tooth's ψ
+    ("time_slot", np.int64),             # ring_n mod (n+1): the slot of its gearbox crossing time
+    ("turbine_slot", np.int64),          # count_turbine mod (n+1): of the next turbine crossing time
     ("acquired", np.int64),              # 1 once a whole revolution is in
     ("wraps", np.int64),                 # turns of 2π added to ψ, fixed at the acquisition
     ("psi_rev", np.float64),             # ψ averaged over the last revolution, rad
@@ -110,14 +113,14 @@ def phase_settings(settings: PhaseSettings, teeth: int, psi0: float, fs: float,
                            pattern_weight=1.0 / settings.pattern_revolutions)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, nogil=True)
 def grid_span(lo, hi, delay, grid, grid_from):
     """Grid indices (first, stop) emitted while the input runs over ``lo..hi``: those at input
     indices ``delay`` earlier, from the last restart (``grid_from``) on. Callable from Python."""
     return grid_range(max(lo - delay, grid_from), max(hi - delay, grid_from), grid)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
 def phase_kernel(x1, x2, start, settings, state, rings, tables, samples):
     """ψ, speed, twist and flags of aligned carriers on the output grid (eq. 16-17), and the
     per-tooth twist on the vibration grid.
@@ -168,6 +171,7 @@ def phase_kernel(x1, x2, start, settings, state, rings, tables, samples):
     o_rate = np.empty(g_stop - g_first)
     gear, turb = load(st.gearbox), load(st.turbine)  # the detectors in locals for the loop
     next_out, next_grid = first * out_period, g_first * grid + delay  # the next grid samples due
+    m_out = m_grid = 0                                                  # and their output slots
     for k in range(len(x1)):
         i = start + k
         a = x1[k]
@@ -190,9 +194,8 @@ def phase_kernel(x1, x2, start, settings, state, rings, tables, samples):
                 gear = restarted(gear, gear.seen, float(i))
                 turb = restarted(turb, turb.seen, float(i))
         if i == next_grid:  # the grid sample ``delay`` samples back
-            m = (i - delay) // grid - g_first
-            o_teeth[m], o_rate[m] = emit(st.teeth, cfg, i - delay)
-            next_grid += grid
+            o_teeth[m_grid], o_rate[m_grid] = emit(st.teeth, cfg, i - delay)
+            next_grid, m_grid = next_grid + grid, m_grid + 1
         if i == next_out:
             next_out += out_period
             f = st.held_flags
@@ -204,7 +207,7 @@ def phase_kernel(x1, x2, start, settings, state, rings, tables, samples):
                 f |= F.TWIST_RANGE
             if gear.amp < amp_min or turb.amp < amp_min:
                 f |= F.NO_CARRIER
-            m = i // out_period - first
+            m, m_out = m_out, m_out + 1
             o_flags[m] = f
             o_psi[m] = st.psi_rev if st.acquired != 0 else np.nan
             o_speed[m] = np.nan if f & F.PHASE_BITS_FOR_SPEED else st.speed
@@ -217,7 +220,7 @@ def phase_kernel(x1, x2, start, settings, state, rings, tables, samples):
     return o_psi, o_speed, o_twist, o_tooth, o_flags, o_teeth, o_rate
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
 def flush_grid(settings, state, stop):
     """The grid samples held back before input index ``stop`` (the end of the input, or a gap):
     twist and rate at grid indices from ``stop − grid_delay`` on."""
