@@ -168,7 +168,7 @@ def _decode_samples_runtime(data: bytes) -> Samples:
     return Samples(m.t0_ns, m.rate_hz, m.unit, nonempty[0] if nonempty else arrays[0])
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _varints_encode(values):
     out = np.empty(len(values) * 10, dtype=np.uint8)
     k = 0
@@ -183,7 +183,7 @@ def _varints_encode(values):
     return out[:k]
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _varints_decode(buf):
     out = np.empty(len(buf), dtype=np.int64)
     n = 0

@@ -36,7 +36,7 @@ BUCKET_STATE = np.dtype([
 ])
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _open_bucket(st, idx, bucket, v):
     """Open the bucket holding grid index ``idx``, whose first sample is ``v``; return its end."""
     st.end = (idx // bucket + 1) * bucket
@@ -46,7 +46,7 @@ def _open_bucket(st, idx, bucket, v):
     return st.end
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _close_bucket(st, lo, hi, lo_i, hi_i, out_idx, out_val, k):
     """Close the open bucket, whose extremes are ``lo`` at ``lo_i`` and ``hi`` at ``hi_i``: write
     them in time order at ``out_*[k:]`` (every sample NaN: its first) and return the new ``k``."""
@@ -64,7 +64,7 @@ def _close_bucket(st, lo, hi, lo_i, hi_i, out_idx, out_val, k):
     return k + 2
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def minmax_regular(x, start, cfg, st, out_idx, out_val):
     """Min/max decimation of samples at grid indices ``start, start + 1, …``.
 
@@ -111,7 +111,7 @@ def minmax_regular(x, start, cfg, st, out_idx, out_val):
     return k
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def minmax_events(x, idx, cfg, st, out_idx, out_val):
     """:func:`minmax_regular` for samples at irregular grid indices.
 
@@ -152,17 +152,17 @@ def minmax_events(x, idx, cfg, st, out_idx, out_val):
 # Series calls the kernels through these, with its records' one-element arrays: numba takes an
 # array argument in about half the time of a record (0.8 against 1.5 µs a call), which is a few
 # per cent of the rerun sink on a replay (one call per series and chunk, 50 per-blade series)
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _regular_of(x, start, cfg, st, out_idx, out_val):
     return minmax_regular(x, start, cfg[0], st[0], out_idx, out_val)
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _events_of(x, idx, cfg, st, out_idx, out_val):
     return minmax_events(x, idx, cfg[0], st[0], out_idx, out_val)
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _close_of(st, out_idx, out_val):
     """Close the open bucket with the extremes kept in ``st[0]`` (at the end of a series)."""
     s = st[0]

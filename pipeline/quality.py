@@ -67,7 +67,7 @@ QUALITY_STATE = np.dtype([
 ])
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def quality_kernel(buf, n_held, final, cfg, st, flags):
     """Flag the untrusted samples of one channel's stream, one pass over ``buf``.
 
@@ -142,7 +142,7 @@ def quality_kernel(buf, n_held, final, cfg, st, flags):
     return n
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _quality_of(buf, n_held, final, cfg, st, flags):
     # QualityCheck calls the kernel through this, with its records' one-element arrays: numba
     # takes an array argument in about half the time of a record (one call per message)

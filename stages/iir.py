@@ -13,7 +13,7 @@ from numba import njit
 from pipeline import Chunk, Stage
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy", inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def sos_section(b0, b1, b2, a1, a2, z0, z1, v):
     """One sample ``v`` through a normalised second-order section (a0 = 1).
 
@@ -35,7 +35,7 @@ def sos_section(b0, b1, b2, a1, a2, z0, z1, v):
     return out, b1 * v - a1 * out + z1, b2 * v - a2 * out
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def sosfilt_kernel(sos, x, zi):
     """Filter ``x`` through a cascade of second-order sections, as scipy's ``sosfilt``.
 

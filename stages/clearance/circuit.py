@@ -16,7 +16,7 @@ from pipeline import _numba_cache  # noqa: F401  (before numba)
 from numba import njit
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def circuit_code(a, l, d, k):
     """Code of the exact circuit transfer (seed 001, eq. 5 and 7).
 
@@ -39,7 +39,7 @@ def circuit_code(a, l, d, k):
     return k * (a + d - l) / ((1.0 - d) * (1.0 + a - l))
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def ideal_circuit_code(a, l, d, k):
     """Code of the idealised circuit transfer, its fractional factors dropped (seed 001, eq. 6
     and 8).
@@ -57,7 +57,7 @@ def ideal_circuit_code(a, l, d, k):
     return k * (a + d - l)
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def invert_code(c, d, k):
     """``q = a − l`` of a code: the inverse of eq. 5/7 (seed 001).
 

@@ -25,7 +25,7 @@ LOBE_BINS = 2.0              # a Hann window's main lobe: 2 bins (1/window) eith
 MIN_AWAY = 8                 # fewer candidates off the lobe: the window is too short to tell
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def spectral_peak(x, dt, f_min, f_max):
     """The strongest frequency of ``x`` over [f_min, f_max] and its prominence.
 

@@ -37,20 +37,20 @@ DETECTOR = np.dtype((np.record, [   # np.record: fields read by name in Python t
 Detector = namedtuple("Detector", DETECTOR.names)
 
 
-@njit(cache=True, nogil=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def load(rec):
     """The :data:`Detector` held in a DETECTOR record."""
     return Detector(rec.prev, rec.prev2, rec.prev3, rec.amp, rec.armed, rec.seen, rec.last_t)
 
 
-@njit(cache=True, nogil=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def store(rec, d):
     """Write the :data:`Detector` ``d`` into the DETECTOR record ``rec``."""
     rec.prev, rec.prev2, rec.prev3, rec.amp = d.prev, d.prev2, d.prev3, d.amp
     rec.armed, rec.seen, rec.last_t = d.armed, d.seen, d.last_t
 
 
-@njit(cache=True, nogil=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def restarted(d, seen, last_t):
     """``d`` with ``seen`` and ``last_t`` replaced (after untrusted samples or a lost carrier)."""
     return Detector(d.prev, d.prev2, d.prev3, d.amp, d.armed, seen, last_t)
@@ -61,7 +61,7 @@ def amplitude_decay(samples_per_tooth: float) -> float:
     return math.exp(-1.0 / (AMPLITUDE_MEMORY_TEETH * samples_per_tooth))
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy", inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _root(y0, y1, y2, y3, cubic):
     """Zero in [0, 1] of the signal through (−1, y0), (0, y1 < 0), (1, y2 ≥ 0), (2, y3).
 
@@ -83,7 +83,7 @@ def _root(y0, y1, y2, y3, cubic):
     return u if 0.0 <= u <= 1.0 else lin
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy", inline="always")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def detect(x, i, d, amp_min, decay):
     """One trusted sample through a crossing detector.
 
@@ -121,7 +121,7 @@ def detect(x, i, d, amp_min, decay):
     return t, Detector(x, d.prev, d.prev2, amp, armed, min(d.seen + 1, 3), last_t)
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def crossing_times(x, start, amp_min, decay):
     """Every upward zero crossing of one carrier, by the rules of the streaming detector.
 

@@ -11,7 +11,7 @@ from numba import njit
 from pipeline.errors import UserError
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def grid_range(start, stop, period):
     """Output indices (first, stop) of the input samples ``start..stop``: those with
     ``index % period == 0``, numbered ``index // period``. Callable from kernels and Python."""

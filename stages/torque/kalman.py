@@ -25,7 +25,7 @@ EPOCH = np.dtype((np.record, [
 ]))
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def start(e, z, r, slope_sd):
     """The first epoch ``e``: level ``z`` of variance ``r``, slope 0 of deviation ``slope_sd``."""
     e.x0, e.x1, e.p00, e.p01, e.p11 = z, 0.0, r, 0.0, slope_sd * slope_sd
@@ -33,7 +33,7 @@ def start(e, z, r, slope_sd):
     e.s0, e.s1 = e.x0, e.x1
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def step(prev, e, d, q_level, q_slope, z, r):
     """Epoch ``e`` from ``prev`` after ``d`` seconds, with the reading ``z`` (variance ``r``) if
     finite: the prediction, then the update (written into ``e``)."""
@@ -52,7 +52,7 @@ def step(prev, e, d, q_level, q_slope, z, r):
     e.s0, e.s1 = e.x0, e.x1
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def smooth_back(a, b, d):
     """One Rauch–Tung–Striebel step: ``a``'s smoothed state from its successor ``b`` (``d`` s
     later), a.s = a.x + C·(b.s − b.xp), C = P_a·Fᵀ·P_pred,b⁻¹."""

@@ -113,14 +113,14 @@ def phase_settings(settings: PhaseSettings, teeth: int, psi0: float, fs: float,
                            pattern_weight=1.0 / settings.pattern_revolutions)
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def grid_span(lo, hi, delay, grid, grid_from):
     """Grid indices (first, stop) emitted while the input runs over ``lo..hi``: those at input
     indices ``delay`` earlier, from the last restart (``grid_from``) on. Callable from Python."""
     return grid_range(max(lo - delay, grid_from), max(hi - delay, grid_from), grid)
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def phase_kernel(x1, x2, start, settings, state, rings, tables, samples):
     """ψ, speed, twist and flags of aligned carriers on the output grid (eq. 16-17), and the
     per-tooth twist on the vibration grid.
@@ -220,7 +220,7 @@ def phase_kernel(x1, x2, start, settings, state, rings, tables, samples):
     return o_psi, o_speed, o_twist, o_tooth, o_flags, o_teeth, o_rate
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def flush_grid(settings, state, stop):
     """The grid samples held back before input index ``stop`` (the end of the input, or a gap):
     twist and rate at grid indices from ``stop − grid_delay`` on."""

@@ -22,7 +22,7 @@ SLIP_RAD = math.pi     # ψ jumping by more than half a tooth between teeth: a t
 RANGE_RAD = math.pi    # |ψ − ψ0| beyond half a tooth pitch is ambiguous (TWIST_RANGE)
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def reset_acquisition(st, bits):
     """Start a new acquisition: counts and rings empty, tables unaligned, ``bits`` held.
 
@@ -45,7 +45,7 @@ def reset_acquisition(st, bits):
     st.held_flags |= bits
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def restart(st, start):
     """Before the first chunk and after a gap: crossings on both sides do not pair up.
 
@@ -66,7 +66,7 @@ def restart(st, start):
     st.turbine.last_t = start
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _tooth(st, cfg, rings, tables, psi_raw, t1, frac):
     """One ψ_j: slip check, revolution ring, average and speed once a revolution is in.
 
@@ -128,14 +128,14 @@ def _tooth(st, cfg, rings, tables, psi_raw, t1, frac):
             st.psi_tooth = psi_raw - e2 + e1 + 2.0 * math.pi * st.wraps
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _twist_ok(st, cfg):
     """Whether the twist is trustworthy now (none of the twist's bits of ``flags.py``)."""
     return (st.held_flags == 0 and st.acquired != 0 and st.speed >= cfg.speed_min
             and abs(st.psi_rev - cfg.psi0) <= RANGE_RAD)
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _window(st, cfg, rings, samples, newest):
     """The gearbox tooth window the last tooth ends: its fine ψ from every sample
     (``tooth_iq.py``, made continuous with the crossings' ψ), the pattern learnt over the
@@ -173,7 +173,7 @@ def _window(st, cfg, rings, samples, newest):
     push(st.teeth, 0.5 * (st.prev_t1 + st.last_t1), value)
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def gearbox_crossing(st, t):
     """A gearbox tooth at time ``t`` (sample index) waits for the turbine crossing after it.
 
@@ -190,7 +190,7 @@ def gearbox_crossing(st, t):
         reset_acquisition(st, F.NO_CARRIER)  # turbine sensor silent
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def turbine_crossing(st, cfg, rings, tables, samples, t, newest):
     """A turbine tooth at time ``t`` (sample index): each pending gearbox tooth it brackets with
     the turbine tooth before gives a ψ_j (``_tooth``) and ends a tooth window (``_window``);

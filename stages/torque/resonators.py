@@ -27,7 +27,7 @@ BAND_M2 = 2.0 * (math.pi / (2 * BAND_ORDER)) / math.sin(3 * math.pi / (2 * BAND_
                      # reading band's second moment ∫|H|²·(f − ν)² df over its cut-off cubed
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def centre_step(p1, p2, p3):
     """Step of ν in units of Δ from the three smoothed envelope powers, and whether centred.
 
@@ -58,7 +58,7 @@ def centre_step(p1, p2, p3):
     return (1.0 if p3 > p1 else -1.0), False
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def poles(nu, delta_rel, bw_rel, dt, pr, pi_, g):
     """The three filters' poles r·e^{iΩT} and input gains 1 − r around ν (eq. 18,
     impulse-invariant; Ω = ν·(1 + (q − 1)·``delta_rel``), r = e^{−π·``bw_rel``·ν·T}).
@@ -82,7 +82,7 @@ def poles(nu, delta_rel, bw_rel, dt, pr, pi_, g):
         g[q] = 1.0 - r
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def side_poles(nu, bw_rel, dt, sp):
     """The two side filters' poles at ν·(1 ± SIDE_REL), of the resonant filters' bandwidth
     (input gain 1 − |pole|): they read the background density next to the line.
@@ -103,7 +103,7 @@ def side_poles(nu, bw_rel, dt, sp):
         sp[q] = r * cmath.exp(2j * math.pi * nu * (1.0 + (2 * q - 1) * SIDE_REL) * dt)
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def band_poles(nu, band_rel, dt, bp, bg):
     """The reading band: a Butterworth low-pass of cut-off ``band_rel``·ν shifted up to ν, as
     BAND_ORDER complex one-pole sections, each of unit gain at ν.
@@ -126,7 +126,7 @@ def band_poles(nu, band_rel, dt, bp, bg):
         bg[k] = 1.0 - bp[k] * cmath.exp(-rot * dt)
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def line_width(p1, p2, p3, nu, delta_rel, bw_rel):
     """The line's half-width γ (Hz) from the three smoothed envelope powers: with y = 1/P a
     parabola through (−Δ, y1), (0, y2), (Δ, y3) of vertex offset v·Δ,
@@ -155,7 +155,7 @@ def line_width(p1, p2, p3, nu, delta_rel, bw_rel):
     return max(math.sqrt(w2) - 0.5 * bw_rel * nu, 0.0)
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def spread(width, f, lbr):
     """The reading's spread, Hz: the line's half-width γ (its frequency is known over a time T
     to σ² = γ/(2π·T), seed 000's noise-driven line), widened by the background."""
@@ -163,7 +163,7 @@ def spread(width, f, lbr):
     return gamma * (1.0 + LBR_WEIGHT / (lbr - 1.0))
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def line_to_background(band_power, side_power, nu, band_rel, bw_rel):
     """The line-to-background ratio: the reading band's mean power density over the mean of the
     two side filters' (1: no line; a pure Lorentzian line of 1 % damping reads about 100).
@@ -181,7 +181,7 @@ def line_to_background(band_power, side_power, nu, band_rel, bw_rel):
     return (band_power / (2.0 * band_rel * nu * BAND_NOISE)) / side
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def tilt_lag(side_power, nu, band_rel, bw_rel, dt):
     """The share of the lag product ⟨y·y*₋₁⟩ that a tilted background adds: with the densities
     d∓ read by the side filters at ν·(1 ∓ SIDE_REL), d' = (d+ − d−)/(2·SIDE_REL·ν), it is

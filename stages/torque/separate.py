@@ -51,7 +51,7 @@ SEPARATE_STATE = np.dtype((np.record, [
 ]))
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def separate_kernel(x, start, settings, state):
     """Carrier and decimated vibration component of ``x`` (eq. 15-16).
 

@@ -70,7 +70,7 @@ def ring_epochs(cfg) -> int:
     return int(math.ceil((cfg.lag + cfg.hold + cfg.shift) / cfg.epoch)) + 4
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _reading(inputs, m):
     """The fused reading of output sample ``m`` of ``inputs`` (routes × INPUTS rows): (f, var),
     var the least of the routes' spreads (Hz); NaN if no route reads the line."""
@@ -87,7 +87,7 @@ def _reading(inputs, m):
     return num / den, var
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _epoch(st, cfg, ring, i, f, var):
     """The filter's step at epoch ``i`` (``kalman.py``; the reading ``f`` of variance
     ``var``/(2π·Δ) if finite), stored in the ring, and the ring's backward pass."""
@@ -111,7 +111,7 @@ def _epoch(st, cfg, ring, i, f, var):
         smooth_back(a, b, (b.t - a.t) * cfg.out_dt)
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _smoothed(st, cfg, ring, j):
     """The smoothed frequency at output index ``j`` (linear between the epochs around it, along
     the slope beyond them) and whether a reading lies within ``hold`` of it. The epochs around
@@ -147,7 +147,7 @@ def _smoothed(st, cfg, ring, j):
     return np.nan, 0
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def stiffness_kernel(inputs, start, settings, state, ring):
     """Fuse, filter and smooth the routes' readings over output samples ``start`` on.
 
@@ -205,7 +205,7 @@ def stiffness_kernel(inputs, start, settings, state, ring):
     return causal, smooth[:, :st.next_out - first_out], silent
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def flush_kernel(settings, state, ring, stop):
     """The smoothed outputs still held back, up to output index ``stop`` (the end of the input):
     shape (2, m) from ``state.next_out`` on."""

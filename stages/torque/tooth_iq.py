@@ -27,7 +27,7 @@ def ring_length(samples_per_tooth_at_min: float) -> int:
     return 1 << max(4, (need - 1).bit_length())
 
 
-@njit(cache=True, nogil=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def store(ring, i, a, b):
     """Samples ``a`` (gearbox) and ``b`` (turbine) of global index ``i`` into the ring (R, 2)."""
     k = i & (ring.shape[0] - 1)
@@ -35,7 +35,7 @@ def store(ring, i, a, b):
     ring[k, 1] = b
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def tooth_phase(ring, t_a, t_b, newest):
     """arg(z_turbine·z_gearbox*) over the window [t_a, t_b] (fractional sample indices), rad in
     (−π, π]; NaN if the ring no longer holds the window.

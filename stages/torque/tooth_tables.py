@@ -27,7 +27,7 @@ TOOTH_ERRORS = np.dtype((np.record, [   # np.record: fields read by name in Pyth
 ]))
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def wheel_pattern(times, n):
     """Per-tooth phase errors of one wheel from n+1 consecutive crossing times at steady speed.
 
@@ -55,7 +55,7 @@ def wheel_pattern(times, n):
     return e
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def align(ring, newest, table):
     """Rotation of ``table`` that matches the wheel pattern of crossings ``newest−n … newest``.
 

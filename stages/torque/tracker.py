@@ -120,13 +120,13 @@ TRACKER_STATE = np.dtype((np.record, [
 ]))
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _band_settle(nu, band_rel, dt):
     """Samples of READING_SETTLE time constants of the reading band at ν."""
     return int(math.ceil(READING_SETTLE / (2.0 * math.pi * band_rel * nu * dt)))
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def restart(st, cfg):
     """After NaN input or a gap: the filters, the reading band, its lag products, the
     acquisition and the lock evidence start again (ν kept).
@@ -153,7 +153,7 @@ def restart(st, cfg):
     st.found = 0
 
 
-@njit(cache=True, nogil=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _seeded(st, cfg):
     """ν was just set at the line (``st.nu``): tracked gently from here (found, centred), the
     reading's average to start afresh in the new band (once its transient is out)."""
@@ -163,14 +163,14 @@ def _seeded(st, cfg):
     st.band_settle = _band_settle(st.nu, cfg.band_rel, cfg.dt)
 
 
-@njit(cache=True, nogil=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _per_sample(st):
     """The scalars of ``st`` the kernel updates every sample (it keeps them in locals)."""
     return (st.mean_square, st.settle, st.band_int, st.band_last, st.band_last_int, st.lag,
             st.lag_int, st.band_power)
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def tracker_kernel(u, start, settings, state, window):
     """Run the three filters and the reading band over ``u``; step ν on the step grid (eq. 18-20).
 

@@ -43,7 +43,7 @@ def low_pass_taps(cutoff_hz: float, rate_hz: float) -> np.ndarray:
     return taps / taps.sum()
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _output(ring, taps, centre, lo, hi):
     """The filtered value at grid index ``centre`` from the known samples within [lo, hi)."""
     mask, half = len(ring) - 1, len(taps) // 2
@@ -58,7 +58,7 @@ def _output(ring, taps, centre, lo, hi):
     return acc / w if w >= MIN_WEIGHT else np.nan
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def twist_kernel(x, start, settings, state, taps, ring):
     """Low-pass ``x`` (grid samples from index ``start``) and emit the outputs now complete.
 
@@ -100,7 +100,7 @@ def twist_kernel(x, start, settings, state, taps, ring):
     return out[:st.next_out - first_out]
 
 
-@njit(cache=True, nogil=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def flush_kernel(settings, state, taps, ring):
     """The outputs held back at the end of the input (their windows cut by it)."""
     cfg, st = settings[0], state[0]
