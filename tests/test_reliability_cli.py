@@ -259,6 +259,7 @@ def test_sigkill_of_a_real_torque_replay(tmp_path):
     log = tmp_path / "stderr.txt"
     with open(log, "w") as err:
         p = subprocess.Popen([sys.executable, "-m", "pipeline", "replay", str(rec), "--realtime",
+                              "--reading", "smoothed",   # as the full replay (--realtime: causal)
                               "--out", str(tmp_path / "res.mcap")], cwd=ROOT, stderr=err)
         deadline = time.monotonic() + 60
         done = 0.0
