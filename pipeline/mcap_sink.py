@@ -201,7 +201,6 @@ class McapSink:
         self._hold(b.channel_id, t0, encode_sample_parts(t0, b.rate_hz, b.unit, b.parts), b.sequence)
         b.sequence += 1
         b.parts, b.count = [], 0
-        self._release()
 
     def _hold(self, channel_id: int, log_time: int, data: bytes, sequence: int) -> None:
         heapq.heappush(self._held, (log_time, self._serial, channel_id, data, sequence))
@@ -220,7 +219,10 @@ class McapSink:
         return -1 if self._buffers else None   # topics registered but none has data yet: hold
 
     def _release(self, everything: bool = False) -> None:
-        """Write the held messages no topic being written can still precede."""
+        """Write the held messages no topic being written can still precede: at each sync (a
+        whole second), at a diagnostic and at the end; not per message (the watermark's scan of
+        every topic cost more than the rest of the sink), which writes the same calls in the same
+        order, as the watermark never moves back."""
         upto = None if everything else self._watermark()
         while self._held and (upto is None or self._held[0][0] <= upto):
             t, _, cid, data, seq = heapq.heappop(self._held)
@@ -240,7 +242,6 @@ class McapSink:
         self._hold(b.channel_id, t0, encode_passages(cols), b.sequence)
         b.sequence += 1
         b.end_ns = int(cols["t_ns"][-1]) + 1
-        self._release()
         self._sync(int(cols["t_ns"][-1]), ev.origin_ns)
 
     def close(self) -> None:

@@ -35,11 +35,15 @@ def test_start_off_a_message_boundary_reports_nothing_spurious(tmp_path, capsys)
     assert all(c["topic"] != "/diagnostics" for c in describe(tmp_path / "r.mcap")["channels"])
 
 
-def test_results_are_written_in_log_time_order(tmp_path):
-    assert main(["replay", str(DEMO), "--out", str(tmp_path / "r.mcap"), "--quiet"]) == 0
+@pytest.mark.parametrize("what", ["torque_demo", "clearance_demo"])
+def test_results_are_written_in_log_time_order(tmp_path, what):
+    """Also where a topic's first message starts before the first one handed to the sink (the
+    clearance detector's baseline at 0 after the first extremes at 61 µs)."""
+    assert main(["replay", str(ROOT / "recordings" / f"{what}.mcap"), "--out", str(tmp_path / "r.mcap"),
+                 "--quiet"]) == 0
     with open(tmp_path / "r.mcap", "rb") as f:
         times = [m.log_time for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
-    assert len(times) > 50 and times == sorted(times)
+    assert len(times) > 25 and times == sorted(times)
 
 
 @pytest.mark.parametrize("what", ["torque_demo", "clearance_demo"])
