@@ -27,7 +27,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 #: the tests that score a chain against truth (the simulators' truth, checked itself against the
-#: seeds and the integrated dynamics in test_sim_*), per chain: a mutation runs its chain's
+#: seeds and the integrated dynamics in test_sim_*), per chain: a mutation runs those of its chain
 TORQUE_TESTS = ("tests/test_torque_chain.py", "tests/test_torque_realisations.py",
                 "tests/test_sim_truth.py", "tests/test_sim_torque.py")
 CLEARANCE_TESTS = ("tests/test_clearance_calibration_curve.py", "tests/test_clearance.py",
