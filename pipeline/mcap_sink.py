@@ -23,12 +23,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
 
 from . import __version__
 from .chunk import NS_PER_S, Chunk, EventChunk, index_to_ns
 from .codec import encode_passages, encode_sample_parts
 from .diagnostics import DIAGNOSTIC_SCHEMA, DIAGNOSTIC_SCHEMA_NAME, DIAGNOSTICS_TOPIC, Diagnostic
+from .mcap_records import ChunkedWriter
 from .mcap_source import RIG_ATTACHMENT
 from .paths import open_output
 from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK
@@ -41,7 +41,7 @@ STALE_S = 2.0
 MAX_SAMPLES, MAX_SPAN_S = 65536, 1.0
 #: MCAP chunks are cut at this size (bytes) between the flushes on whole seconds
 CHUNK_BYTES = 1 << 20
-COMPRESSION = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}
+COMPRESSION = {"none": "", "lz4": "lz4", "zstd": "zstd"}
 
 
 @dataclass
@@ -83,7 +83,7 @@ class McapSink:
         self._first_ns: int | None = None    # log time of the first data handed in
         self.max_samples, self.max_span_s = max_samples, max_span_s
         self._file = open_output(self.path)
-        self._writer = Writer(self._file, compression=COMPRESSION[compression], chunk_size=CHUNK_BYTES)
+        self._writer = ChunkedWriter(self._file, COMPRESSION[compression], CHUNK_BYTES)
         self._writer.start(profile="", library=f"rotorscope {__version__}")
         self._schema = {
             SAMPLE_CHUNK: self._writer.register_schema(SAMPLE_CHUNK, "protobuf", FILE_DESCRIPTOR_SET),

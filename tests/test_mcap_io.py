@@ -154,3 +154,53 @@ def test_sink_waits_for_an_expected_topic_that_begins_late(tmp_path, start_s):
         msgs = [(c.topic, m.log_time) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
     assert {t for t, _ in msgs} == {"/p", "/b"}
     assert [t for _, t in msgs] == sorted(t for _, t in msgs)
+
+
+def _writer_calls(seed: int) -> list[tuple[str, tuple]]:
+    """A random sequence of the calls the sink makes to its writer."""
+    rng = np.random.default_rng(seed)
+    calls = [("start", ("", "rotorscope test")), ("register_schema", ("s1", "protobuf", b"xyz"))]
+    channels, t = 0, 0
+    for k in range(int(rng.integers(0, 300))):
+        u = rng.random()
+        if u < 0.05 or not channels:
+            channels += 1
+            calls.append(("register_channel", (f"/t{channels}", "protobuf", 1)))
+        elif u < 0.07:
+            calls.append(("flush", ()))
+        elif u < 0.08:
+            calls.append(("add_metadata", ("m", {"a": "b", "k": str(k)})))
+        elif u < 0.09:
+            calls.append(("add_attachment", (0, 5, "rig.toml", "application/toml", b"ab" * k)))
+        elif u < 0.1:
+            calls.append(("register_schema", ("s2", "jsonschema", b"{}")))
+        else:   # log times mostly rising, sometimes back
+            t = max(0, t + int(rng.integers(-5, 1000)))
+            data = rng.integers(0, 4, int(rng.integers(0, 3000)), dtype=np.uint8).tobytes()
+            calls.append(("add_message", (int(rng.integers(1, channels + 1)), t, data, t,
+                                          int(rng.integers(0, 99)))))
+    return calls + [("finish", ())]
+
+
+@pytest.mark.parametrize("compression", ["", "lz4", "zstd"])
+def test_the_chunked_writer_writes_the_mcap_librarys_bytes(compression):
+    """The sink's own writer against the mcap library's Writer, call for call, with chunks cut
+    by size (200 bytes, 5 kB, 1 MB) and by flushes: the same file, byte for byte."""
+    import io
+
+    from mcap.writer import CompressionType, Writer
+
+    from pipeline.mcap_records import ChunkedWriter
+    kind = {"": CompressionType.NONE, "lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}
+    for seed in range(60):
+        size = (200, 5000, 1 << 20)[seed % 3]
+        ours, theirs = io.BytesIO(), io.BytesIO()
+        a, b = ChunkedWriter(ours, compression, size), Writer(theirs, compression=kind[compression],
+                                                              chunk_size=size)
+        for name, args in _writer_calls(seed):
+            getattr(a, name)(*args)
+            getattr(b, name)(*args)
+        assert ours.getvalue() == theirs.getvalue(), seed
+        reader = make_reader(io.BytesIO(ours.getvalue()))
+        assert reader.get_summary().statistics.message_count == sum(
+            name == "add_message" for name, _ in _writer_calls(seed))
