@@ -3,7 +3,8 @@
 Source chunks go in with :meth:`Pipeline.push`; every chunk a stage produces is routed to the
 stages that read its signal (fan-out) and handed to every sink, so sinks see every intermediate
 signal without the stages knowing about them. Stages of several sample inputs are fed through an
-:class:`Aligner`, which releases only the index range that all inputs cover.
+:class:`Aligner`, which releases only the index range that all inputs cover: once per source
+chunk, after everything the chunk gave their inputs has come in.
 """
 
 from __future__ import annotations
@@ -34,6 +35,9 @@ class PipelineError(ValueError):
 class Aligner:
     """Buffers several sample inputs and releases equal-length chunks on a common index range.
 
+    :meth:`add` takes a chunk, :meth:`release` gives every common range the inputs cover now,
+    one chunk per input for each stretch without a gap (pieces that abut are joined), so that a
+    stage of several inputs runs once per input chunk however its producers lag one another.
     Samples that have no partner on every input (one sensor starts earlier, or a gap in one
     input) are dropped; nothing is interpolated. Sources deliver in time order, so a sample
     whose partners have not come within ``max_lag_s`` of recording never gets one (that input
@@ -44,37 +48,68 @@ class Aligner:
         self.names = names
         self.max_lag_s = max_lag_s
         self.pending: dict[str, deque[Chunk]] = {n: deque() for n in names}
+        self._queues = list(self.pending.values())
 
-    def push(self, chunk: Chunk) -> list[tuple[Chunk, ...]]:
+    def add(self, chunk: Chunk) -> None:
+        """Hold ``chunk`` (of one of the inputs) until :meth:`release`."""
         if isinstance(chunk, EventChunk):
             raise PipelineError(f"{chunk.signal}: a stage of several inputs takes sample signals only")
         if len(chunk):
             self.pending[chunk.signal].append(chunk)
+
+    def push(self, chunk: Chunk) -> list[tuple[Chunk, ...]]:
+        """:meth:`add` then :meth:`release`."""
+        self.add(chunk)
+        return self.release()
+
+    def release(self) -> list[tuple[Chunk, ...]]:
+        """The aligned chunks of every range all inputs cover, in time order."""
         out = []
-        while all(self.pending.values()):
-            heads = [self.pending[n][0] for n in self.names]
-            rates = {c.rate_hz for c in heads}
-            if len(rates) > 1:
-                raise PipelineError(f"inputs {self.names} have different rates {sorted(rates)}")
+        queues = self._queues
+        while all(queues):
+            heads = [q[0] for q in queues]
+            rate = heads[0].rate_hz
+            if any(c.rate_hz != rate for c in heads):
+                raise PipelineError(f"inputs {self.names} have different rates "
+                                    f"{sorted({c.rate_hz for c in heads})}")
             lo = max(c.start for c in heads)
-            hi = min(c.stop for c in heads)
-            if hi <= lo:  # some head lies wholly before the others: drop it
-                for n in self.names:
-                    if self.pending[n][0].stop <= lo:
-                        self.pending[n].popleft()
+            if any(c.stop <= lo for c in heads):   # some head lies wholly before the others: drop it
+                for q in queues:
+                    if q[0].stop <= lo:
+                        q.popleft()
                 continue
-            out.append(tuple(c.slice(lo, hi) for c in heads))
-            for n, c in zip(self.names, heads):
-                if c.stop == hi:
-                    self.pending[n].popleft()
-                else:
-                    self.pending[n][0] = c.slice(hi, c.stop)
-        if len(chunk):
-            q = self.pending[chunk.signal]
-            horizon = chunk.stop - int(self.max_lag_s * chunk.rate_hz)
-            while q and q[0].stop <= horizon:
-                q.popleft()
+            hi = min(_run_end(q) for q in queues)
+            out.append(tuple(_take(q, lo, hi) for q in queues))
+        for q in queues:   # partners that never came within the lag
+            if q:
+                horizon = q[-1].stop - int(self.max_lag_s * q[-1].rate_hz)
+                while q and q[0].stop <= horizon:
+                    q.popleft()
         return out
+
+
+def _run_end(q: deque[Chunk]) -> int:
+    """Where the run of abutting chunks at the head of ``q`` ends."""
+    stop = q[0].stop
+    for k in range(1, len(q)):
+        if q[k].start != stop:
+            break
+        stop = q[k].stop
+    return stop
+
+
+def _take(q: deque[Chunk], lo: int, hi: int) -> Chunk:
+    """Indices ``lo`` to ``hi`` off the head of ``q`` (they abut there) as one chunk."""
+    head = q[0]
+    if head.start == lo and head.stop == hi:   # the common case: one whole chunk
+        return q.popleft()
+    parts = []
+    while q and q[0].start < hi:
+        c = q.popleft()
+        if c.stop > hi:
+            q.appendleft(c.slice(hi, c.stop))
+        parts.append(c.samples[max(lo, c.start) - c.start:min(hi, c.stop) - c.start])
+    return head.derive(parts[0] if len(parts) == 1 else np.concatenate(parts), start=lo)
 
 
 class Pipeline:
@@ -97,6 +132,7 @@ class Pipeline:
                 self._readers.setdefault(name, []).append(k)
         self._aligners = {k: Aligner(st.inputs) for k, st in enumerate(self.stages)
                           if len(st.inputs) > 1}
+        self._waiting: set[int] = set()   # stages of several inputs given chunks not yet released
         self.source_signals = _sources(self.stages)
 
     @property
@@ -108,6 +144,7 @@ class Pipeline:
         """Feed a source chunk; return every chunk the stages produced from it."""
         produced: list[Item] = []
         self._route(item, produced, to_sinks)
+        self._release(produced)
         return produced
 
     def finish(self) -> list[Item]:
@@ -118,6 +155,7 @@ class Pipeline:
                 if not isinstance(item, Diagnostic):
                     produced.append(item)
                 self._route(item, produced, True)
+            self._release(produced)
         return produced
 
     def run(self, source: Iterable[Item], *, raw_to_sinks: bool = False) -> None:
@@ -141,16 +179,26 @@ class Pipeline:
             for sink in self.sinks:
                 sink.write(item)
         for k in self._readers.get(item.signal, ()):
-            st = self.stages[k]
-            if k in self._aligners:
-                batches = self._aligners[k].push(item)
+            if k in self._aligners:   # run once all of this source chunk's inputs are in
+                self._aligners[k].add(item)
+                self._waiting.add(k)
             else:
-                batches = [(item,)]
-            for batch in batches:
-                for out in st.process(*batch):
-                    if not isinstance(out, Diagnostic):
-                        produced.append(out)
-                    self._route(out, produced, True)
+                self._run(k, (item,), produced)
+
+    def _run(self, k: int, batch: tuple[Item, ...], produced: list[Item]) -> None:
+        for out in self.stages[k].process(*batch):
+            if not isinstance(out, Diagnostic):
+                produced.append(out)
+            self._route(out, produced, True)
+
+    def _release(self, produced: list[Item]) -> None:
+        """Run the stages of several inputs that were given chunks, in dependency order (what
+        they produce reaches only stages after them)."""
+        while self._waiting:
+            k = min(self._waiting)
+            self._waiting.discard(k)
+            for batch in self._aligners[k].release():
+                self._run(k, batch, produced)
 
 
 def source_signals(stages: Iterable[Stage]) -> tuple[str, ...]:

@@ -133,3 +133,72 @@ def test_a_stage_says_what_it_cannot_measure():
     quiet = Pipeline([Says()])
     quiet.push(Chunk("/x", 0, 10.0, np.ones(4)))
     assert [d.detail for d in quiet.diagnostics] == ["no line yet"]
+
+
+class Lag(Stage):
+    """``/x`` delayed by ``n`` samples, given out in two pieces per input chunk (as a stage whose
+    output grid is not its input's)."""
+
+    def __init__(self, src, out, n):
+        self.inputs, self.outputs, self.n = (src,), (out,), n
+        self.held = np.zeros(n)
+
+    def process(self, c):
+        x = np.concatenate([self.held, c.samples])
+        y, self.held = x[:len(c)], x[len(c):]
+        h = len(y) // 2
+        return [c.derive(y[:h], signal=self.outputs[0]),
+                c.derive(y[h:], signal=self.outputs[0], start=c.start + h)]
+
+
+class Sum(Stage):
+    """The sum of its inputs; counts its calls."""
+
+    def __init__(self, inputs, out):
+        self.inputs, self.outputs, self.calls = inputs, (out,), 0
+
+    def process(self, *cs):
+        assert len({(c.start, len(c)) for c in cs}) == 1
+        self.calls += 1
+        return [cs[0].derive(sum(c.samples for c in cs), signal=self.outputs[0])]
+
+
+def lagged_graph():
+    return [Sum(("/a", "/l3", "/l50", "/b"), "/sum"), Lag("/a", "/l3", 3), Lag("/b", "/l50", 50)]
+
+
+def test_a_stage_of_several_inputs_runs_once_per_source_chunk():
+    """Its producers lag one another and cut their outputs anywhere: the pipeline still runs it
+    once per source chunk, on everything the chunk completed, and the sum is exact."""
+    rng = np.random.default_rng(4)
+    a, b = rng.standard_normal(5000), rng.standard_normal(5000)
+    stages = lagged_graph()
+    pipe = Pipeline(stages)
+    out = []
+    for k in range(0, 5000, 250):
+        for name, x in (("/a", a), ("/b", b)):
+            calls = stages[0].calls
+            out += pipe.push(chunk(name, x[k:k + 250], start=k))
+            assert stages[0].calls - calls <= 1
+    got = collect(out + pipe.finish())["/sum"]
+    lag = lambda x, n: np.concatenate([np.zeros(n), x])[:len(x)]   # noqa: E731
+    assert np.array_equal(got, (a + lag(a, 3) + lag(b, 50) + b)[:len(got)])
+    assert len(got) == 5000 and stages[0].calls == 20   # the /b chunks release; the /a ones wait
+
+
+def test_a_stage_of_several_inputs_is_chunk_invariant_with_lagging_producers():
+    rng = np.random.default_rng(5)
+    inputs = {"/a": chunk("/a", rng.standard_normal(4000)), "/b": chunk("/b", rng.standard_normal(4000))}
+    assert_chunk_invariant(lagged_graph, inputs, trials=5)
+
+
+def test_the_aligner_joins_abutting_pieces_and_splits_at_a_gap():
+    from pipeline.graph import Aligner
+    al = Aligner(("/a", "/b"))
+    for lo, hi in ((0, 100), (100, 250), (300, 400)):   # a gap at 250-300 in /a
+        al.add(chunk("/a", np.arange(lo, hi), start=lo))
+    al.add(chunk("/b", np.arange(-50, 350), start=-50))
+    out = al.release()
+    assert [(x.start, len(x), y.start, len(y)) for x, y in out] == [(0, 250, 0, 250), (300, 50, 300, 50)]
+    assert all(np.array_equal(x.samples, y.samples) for x, y in out)
+    assert [(c.start, len(c)) for c in al.pending["/a"]] == [(350, 50)] and not al.pending["/b"]
