@@ -186,10 +186,10 @@ class ChunkedWriter:
         self._counts: defaultdict[int, int] = defaultdict(int)   # messages per channel id
         self._messages = self._chunks = self._attachments = self._metadata = 0
         self._start = self._end = 0                              # the file's message log times
+        self._buffer = bytearray(chunk_size)   # the chunk's records, kept from chunk to chunk
         self._new_chunk()
 
     def _new_chunk(self) -> None:
-        self._pieces: list[bytes] = []
         self._size = self._n = self._chunk_start = self._chunk_end = 0
         self._index: dict[int, list[int]] = {}   # per channel: log time, offset, log time, ...
 
@@ -200,11 +200,18 @@ class ChunkedWriter:
     def _in_chunk(self, record) -> None:
         b = RecordBuilder()
         record.write(b)
-        data = b.end()
-        self._pieces.append(data)
-        self._size += len(data)
+        self._put(b.end())
         if self._size > self._chunk_size:
             self._finish_chunk()
+
+    def _put(self, data: bytes) -> None:
+        """Append to the chunk's records, in the buffer (a new one each time would be fresh
+        memory from the system: page faults that cost more than the writing)."""
+        end = self._size + len(data)
+        if end > len(self._buffer):
+            self._buffer += bytes(end + len(self._buffer) // 2 - len(self._buffer))
+        self._buffer[self._size:end] = data
+        self._size = end
 
     def start(self, profile: str = "", library: str = "") -> None:
         self._out(MAGIC)
@@ -249,9 +256,8 @@ class ChunkedWriter:
         if index is None:
             index = self._index[channel_id] = []
         index += (log_time, self._size)
-        self._pieces += (_MESSAGE.pack(MESSAGE, 22 + len(data), channel_id, sequence, log_time,
-                                       publish_time), data)
-        self._size += 31 + len(data)
+        self._put(_MESSAGE.pack(MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time))
+        self._put(data)
         if self._size > self._chunk_size:
             self._finish_chunk()
 
@@ -277,7 +283,7 @@ class ChunkedWriter:
         if not self._n:
             return
         self._chunks += 1
-        data = b"".join(self._pieces)
+        data = memoryview(self._buffer)[:self._size]
         if self._compression == "lz4":
             import lz4.frame
             packed = lz4.frame.compress(data)
@@ -305,6 +311,7 @@ class ChunkedWriter:
             chunk_start_offset=chunk_offset, chunk_length=chunk_length,
             message_index_offsets=offsets, message_index_length=at - chunk_offset - chunk_length,
             compression=self._compression, compressed_size=len(packed), uncompressed_size=len(data)))
+        data.release()   # the buffer may grow again
         self._new_chunk()
 
     def flush(self) -> None:
