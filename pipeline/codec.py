@@ -9,6 +9,7 @@ against, the protobuf runtime; the tests cross-check both directions against it.
 from __future__ import annotations
 
 import struct
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -68,16 +69,20 @@ def _signed64(v: int) -> int:
 
 def _header(t0_ns: int, rate_hz: float, unit: str, field: int, n_bytes: int) -> bytes:
     """A SampleChunk up to its samples' payload of ``n_bytes`` in ``field`` (none if 0)."""
+    head = b"\x08" + _varint(int(t0_ns)) if t0_ns else b""
+    tail = bytes([field << 3 | 2]) + _varint(n_bytes) if n_bytes else b""
+    return head + _rate_and_unit(rate_hz, unit) + tail
+
+
+@lru_cache(maxsize=1024)
+def _rate_and_unit(rate_hz: float, unit: str) -> bytes:
+    """Fields 2 and 3 of a SampleChunk, the same for every message of a topic."""
     parts = []
-    if t0_ns:
-        parts.append(b"\x08" + _varint(int(t0_ns)))
     if rate_hz:
         parts.append(b"\x11" + struct.pack("<d", rate_hz))
     if unit:
         u = unit.encode()
         parts.append(b"\x1a" + _varint(len(u)) + u)
-    if n_bytes:
-        parts.append(bytes([field << 3 | 2]) + _varint(n_bytes))
     return b"".join(parts)
 
 

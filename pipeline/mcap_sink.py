@@ -57,6 +57,8 @@ class _Buffer:
     sequence: int = 0
     end_ns: int | None = None   # end of the last samples (or passage) handed in
     limit: int = 0              # the index at which the message in progress ends
+    cap: int = 0                # samples a message holds at most
+    whole_rate: bool = False    # a whole number of samples per second: messages end on seconds
 
     def next_ns(self) -> int | None:
         """The earliest log time this topic can still write (None: nothing handed in yet)."""
@@ -113,15 +115,26 @@ class McapSink:
 
     def write(self, item: Chunk | EventChunk) -> None:
         b = self._buffers.get(item.signal)
-        if b is not None and b.count:  # the common case: more samples of the message in progress
+        if b is not None and b.dtype is not None:   # the common case: more of a sample topic
             x = item.samples
-            stop = item.start + len(x)
-            if (item.start == b.start + b.count < stop < b.limit and x.dtype == b.dtype
-                    and item.rate_hz == b.rate_hz and item.unit == b.unit):
-                b.parts.append(x)
-                b.count += len(x)
-                self._ended(b, item, stop)
-                return
+            start, n = item.start, len(x)
+            if (n and x.dtype == b.dtype and item.rate_hz == b.rate_hz and item.unit == b.unit
+                    and item.origin_ns == b.origin_ns):
+                if not b.count:   # a message begins
+                    b.start = start
+                    b.limit = min(start + b.cap, _second_end(start, b.rate_hz))
+                stop = start + n
+                if start == b.start + b.count and stop <= b.limit:
+                    b.parts.append(x)
+                    b.count += n
+                    if stop == b.limit:
+                        self._flush(b)
+                        self._ended(b, item, stop)
+                    elif b.whole_rate:   # within the message, so within its second: no sync due
+                        b.end_ns = index_to_ns(b.origin_ns, stop, b.rate_hz)
+                    else:
+                        self._ended(b, item, stop)
+                    return
         self._write(item)
 
     def _write(self, item: Chunk | EventChunk) -> None:
@@ -144,12 +157,13 @@ class McapSink:
         if not b.count:
             b.start, b.rate_hz, b.unit, b.origin_ns, b.dtype = (
                 item.start, item.rate_hz, item.unit, item.origin_ns, dtype)
-        cap = min(self.max_samples, max(1, round(self.max_span_s * b.rate_hz)))
+            b.whole_rate = float(b.rate_hz).is_integer()
+            b.cap = min(self.max_samples, max(1, round(self.max_span_s * b.rate_hz)))
         x, k = item.samples, item.start
         while len(x):
             if not b.count:
                 b.start = k
-            b.limit = limit = min(b.start + cap, _second_end(b.start, b.rate_hz))
+            b.limit = limit = min(b.start + b.cap, _second_end(b.start, b.rate_hz))
             take = min(len(x), limit - k)
             b.parts.append(x[:take])
             b.count += take
