@@ -68,18 +68,17 @@ class Aligner:
         queues = self._queues
         while all(queues):
             heads = [q[0] for q in queues]
-            rate = heads[0].rate_hz
-            if any(c.rate_hz != rate for c in heads):
-                raise PipelineError(f"inputs {self.names} have different rates "
-                                    f"{sorted({c.rate_hz for c in heads})}")
-            lo = max(c.start for c in heads)
-            if any(c.stop <= lo for c in heads):   # some head lies wholly before the others: drop it
+            rates = {c.rate_hz for c in heads}
+            if len(rates) > 1:
+                raise PipelineError(f"inputs {self.names} have different rates {sorted(rates)}")
+            lo = max([c.start for c in heads])
+            if min([c.stop for c in heads]) <= lo:   # some head lies wholly before the others: drop it
                 for q in queues:
                     if q[0].stop <= lo:
                         q.popleft()
                 continue
-            hi = min(_run_end(q) for q in queues)
-            out.append(tuple(_take(q, lo, hi) for q in queues))
+            hi = min([_run_end(q) for q in queues])
+            out.append(tuple([_take(q, lo, hi) for q in queues]))
         for q in queues:   # partners that never came within the lag
             if q:
                 horizon = q[-1].stop - int(self.max_lag_s * q[-1].rate_hz)

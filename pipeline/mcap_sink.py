@@ -92,6 +92,7 @@ class McapSink:
             BLADE_PASSAGES: self._writer.register_schema(BLADE_PASSAGES, "protobuf", FILE_DESCRIPTOR_SET),
         }
         self._buffers: dict[str, _Buffer] = {}
+        self._sampled: list[_Buffer] = []   # the sample topics' buffers that have had samples
         self._diagnostics: int | None = None
         self._synced_s: int | None = None   # whole seconds of recording on disk
         self.written_ns: int | None = None  # latest recording time handed to the writer
@@ -154,6 +155,8 @@ class McapSink:
         if b.count and (item.start != b.start + b.count or dtype != b.dtype
                         or item.rate_hz != b.rate_hz or item.unit != b.unit):
             self._flush(b)
+        if b.dtype is None:
+            self._sampled.append(b)
         if not b.count:
             b.start, b.rate_hz, b.unit, b.origin_ns, b.dtype = (
                 item.start, item.rate_hz, item.unit, item.origin_ns, dtype)
@@ -188,8 +191,8 @@ class McapSink:
         """
         if self.written_ns is None:
             return None
-        active = [b.end_ns for b in self._buffers.values() if b.dtype is not None
-                  and b.end_ns is not None and b.end_ns >= self.written_ns - STALE_S * NS_PER_S]
+        stale = self.written_ns - STALE_S * NS_PER_S
+        active = [e for b in self._sampled if (e := b.end_ns) is not None and e >= stale]
         return min(active) if active else self.written_ns
 
     def _sync(self, t_ns: int, origin_ns: int) -> None:
