@@ -36,20 +36,24 @@ from .diagnostics import DIAGNOSTICS_TOPIC
 from .display import BladeSplit, Guide
 from .errors import UserError
 from .replay_options import DEFAULT_BUDGET
+from .rerun_columns import NsColumn, ScalarColumns
 from .rerun_style import BLADE_PREFIX, LINE_WIDTH, SeriesStyle
 
 if TYPE_CHECKING:
     from .plan import ReplayPlan
 
 TIMELINE = "time"
-#: samples are sent in batches of this much recording (fewer, larger messages to the viewer)
-BATCH_S = 2.0
+#: samples are sent in batches of this much recording: each ``send_columns`` costs 20-100 µs
+#: beside its rows, so fewer, larger calls (one per series and batch) are cheaper
+BATCH_S = 8.0
 #: a live viewer is sent what is buffered at least this often (wall time)
 LIVE_FLUSH_S = 0.25
-#: ... and whenever this many samples are buffered (bounds the sink's memory)
-MAX_PENDING = 4_000_000
+#: ... and whenever this many decimated samples are buffered (16 bytes each: bounds the memory)
+MAX_PENDING = 1_000_000
 #: revolutions a blade × revolution map shows
 MAP_REVOLUTIONS = 256
+#: a changed map is logged at least this often (ns of recording), whatever the batch
+MAP_EVERY_NS = 2 * NS_PER_S
 #: how long closing waits for the viewer or file to take what was sent
 CLOSE_TIMEOUT_S = 60.0
 
@@ -135,15 +139,17 @@ class RerunSink:
         self.live, self.live_flush_s, self.map_revolutions = live, live_flush_s, map_revolutions
         self.blueprint, self.max_pending = blueprint, max_pending
         self.style = SeriesStyle(self.displays)
+        self._scalars = ScalarColumns(rr)
         self._from_displays()
         self.series: dict[str, Series] = {}
         self.maps: dict[str, _BladeMap] = {}
         self._tables: dict[str, bool] = {}
+        self._blade_rows: dict[str, tuple] = {}   # per BladeSplit topic: split, counts, chunks
         self.entities: set[str] = set()
         self._tabs = None
         self._origin_ns: int | None = None
         self._head_ns = 0          # latest recording time written, ns since origin
-        self._flushed_ns = 0
+        self._flushed_ns = self._maps_ns = 0
         self._wall = time.monotonic()
         self._pending = 0
         self._closed = False
@@ -185,8 +191,9 @@ class RerunSink:
         return s
 
     def _add(self, s: Series, idx: np.ndarray, val: np.ndarray) -> None:
+        self._pending -= s.count
         s.add_events(idx, val)
-        self._pending += len(idx)
+        self._pending += s.count
 
     # -- the sink protocol --------------------------------------------------------------
 
@@ -199,8 +206,9 @@ class RerunSink:
             self._write_events(item)
         elif len(item):
             s = self._series(item.signal, item.rate_hz)
+            self._pending -= s.count
             s.add_run(item.start, item.samples)
-            self._pending += len(item)
+            self._pending += s.count
             self._head_ns = max(self._head_ns, int(item.stop * (NS_PER_S / item.rate_hz)))
         self._maybe_flush()
 
@@ -224,22 +232,40 @@ class RerunSink:
         self._head_ns = max(self._head_ns, int(t.max()))
 
     def _per_blade(self, base: str, t: np.ndarray, f: dict, split: BladeSplit, counts) -> None:
-        """One line per blade of ``split.column``, and the blade × revolution map."""
+        """The blade × revolution map of ``split.column`` now; its lines per blade at the next
+        flush (:meth:`_split_blades`: one pass over the batch, not one per chunk and blade)."""
         blade = np.asarray(f["blade"], np.int64)
         value = np.asarray(f[split.column], np.float64)
-        blades = self._blade_count(base, blade, counts)
-        width = max(2, len(str(blades - 1)))
-        for b in np.unique(blade[blade >= 0]):
-            m = blade == b
-            s = self._series(f"{base}/{split.lines}/{BLADE_PREFIX}{int(b):0{width}d}", float(NS_PER_S),
-                             colour=self.style.blade_colour(base, int(b), blades))
-            self._add(s, t[m], value[m])
+        self._blade_rows.setdefault(base, (split, counts, []))[2].append((t, blade, value))
+        self._pending += len(t)
         if "revolution" in f:
             mp = self.maps.get(base)
             if mp is None:
-                mp = self.maps[base] = _BladeMap(f"{base}/{split.map}", blades, self.map_revolutions)
+                mp = self.maps[base] = _BladeMap(f"{base}/{split.map}", self._blade_count(base, blade, counts),
+                                                 self.map_revolutions)
                 self.entities.add(mp.entity)
             mp.add(t, blade, np.asarray(f["revolution"], np.int64), value)
+
+    def _split_blades(self) -> None:
+        """The buffered passages of each ``BladeSplit`` topic, one line per blade (in time order)."""
+        for base, (split, counts, rows) in self._blade_rows.items():
+            if not rows:
+                continue
+            t, blade, value = (np.concatenate(c) for c in zip(*rows))
+            rows.clear()
+            self._pending -= len(t)
+            blades = self._blade_count(base, blade, counts)
+            width = max(2, len(str(blades - 1)))
+            order = np.argsort(blade, kind="stable")       # by blade, each in time order
+            blade, t, value = blade[order], t[order], value[order]
+            cuts = np.flatnonzero(np.diff(blade)) + 1
+            for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(blade)]):
+                b = int(blade[lo])
+                if b < 0:      # not yet numbered
+                    continue
+                s = self._series(f"{base}/{split.lines}/{BLADE_PREFIX}{b:0{width}d}", float(NS_PER_S),
+                                 colour=self.style.blade_colour(base, b, blades))
+                self._add(s, t[lo:hi], value[lo:hi])
 
     def _blade_count(self, base: str, blade: np.ndarray, counts) -> int:
         name = base.rsplit("/", 1)[-1]
@@ -258,22 +284,22 @@ class RerunSink:
         self.entities.add(DIAGNOSTICS_TOPIC)
 
     def _maybe_flush(self) -> None:
+        if self.maps and self._head_ns - self._maps_ns >= MAP_EVERY_NS:
+            self._log_maps()
         if (self._head_ns - self._flushed_ns >= self.batch_ns or self._pending >= self.max_pending
                 or (self.live and time.monotonic() - self._wall >= self.live_flush_s)):
             self.flush()
 
     def flush(self, *, final: bool = False) -> None:
         """Send what is buffered (holding back buckets that may still grow unless ``final``)."""
-        rr = self.rr
+        self._split_blades()
         spans: list[list[int] | None] = [None] * len(self._guides)
         for s in self.series.values():
             idx, val = s.take(final)
             if not len(idx):
                 continue
             ns = grid_ns(idx, s.rate_hz)
-            self.rec.send_columns(
-                s.entity, indexes=[rr.TimeColumn(TIMELINE, duration=ns.view("timedelta64[ns]"))],
-                columns=rr.Scalars.columns(scalars=val))
+            self.rec.send_columns(s.entity, indexes=[NsColumn(TIMELINE, ns)], columns=self._scalars(val))
             for k, (scope, _) in enumerate(self._guides):
                 if s.entity.startswith(scope):
                     span = spans[k]
@@ -282,31 +308,36 @@ class RerunSink:
         for (_, guides), span in zip(self._guides, spans):
             if span is not None:
                 self._send_guides(guides, *span)
+        self._log_maps()
+        self._pending = sum(s.count for s in self.series.values())
+        self._flushed_ns, self._wall = self._head_ns, time.monotonic()
+        if self.live:
+            self._send_blueprint()
+
+    def _log_maps(self) -> None:
+        """Each blade × revolution map that changed, at the time of its latest passage."""
         for mp in self.maps.values():
             if mp.dirty:
                 self.rec.set_time(TIMELINE, duration=np.timedelta64(mp.t_ns, "ns"))
                 seen = mp.data[np.isfinite(mp.data)]
                 vr = (float(seen.min()), float(seen.max())) if len(seen) else None
                 self.rec.log(mp.entity,   # explicit range: the NaNs would spoil it
-                             rr.Tensor(mp.data.copy(), dim_names=["blade", "revolution"],
-                                       value_range=vr))
+                             self.rr.Tensor(mp.data.copy(), dim_names=["blade", "revolution"],
+                                            value_range=vr))
                 self.rec.reset_time()
                 mp.dirty = False
-        self._pending = sum(s.count for s in self.series.values())
-        self._flushed_ns, self._wall = self._head_ns, time.monotonic()
-        if self.live:
-            self._send_blueprint()
+        self._maps_ns = self._head_ns
 
     def _send_guides(self, guides: list[Guide], lo: int, hi: int) -> None:
         """Constant lines (a search range) over the span ``lo..hi`` ns just sent."""
-        ns = np.array([lo, hi], np.int64).view("timedelta64[ns]")
+        ns = np.array([lo, hi], np.int64)
         for g in guides:
             if g.entity not in self.entities:
                 self.entities.add(g.entity)
                 style = self.rr.SeriesLines(names=g.label, colors=[g.colour], widths=[LINE_WIDTH])
                 self.rec.log(g.entity, style, static=True)
-            self.rec.send_columns(g.entity, indexes=[self.rr.TimeColumn(TIMELINE, duration=ns)],
-                                  columns=self.rr.Scalars.columns(scalars=[g.value, g.value]))
+            self.rec.send_columns(g.entity, indexes=[NsColumn(TIMELINE, ns)],
+                                  columns=self._scalars(np.array([g.value, g.value])))
 
     def _send_blueprint(self) -> None:
         if not self.blueprint or not self.entities:
