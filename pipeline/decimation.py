@@ -169,6 +169,14 @@ def _close_of(st, out_idx, out_val):
     return _close_bucket(s, s.lo, s.hi, s.lo_index, s.hi_index, out_idx, out_val, 0)
 
 
+def _run_indices(starts: list[int], runs: list[np.ndarray]) -> np.ndarray:
+    """Grid indices of the samples of runs starting at ``starts``: one ``arange`` if they abut."""
+    stop = starts[-1] + len(runs[-1])
+    if stop - starts[0] == sum(len(r) for r in runs):
+        return np.arange(starts[0], stop, dtype=np.int64)
+    return np.concatenate([np.arange(s, s + len(r), dtype=np.int64) for s, r in zip(starts, runs)])
+
+
 def grid_ns(idx: np.ndarray, rate_hz: float) -> np.ndarray:
     """:func:`~pipeline.chunk.indices_to_ns` from origin 0; one multiply when the step is whole ns."""
     if float(rate_hz).is_integer() and NS_PER_S % int(rate_hz) == 0:
@@ -193,7 +201,7 @@ class Series:
     entity: str
     rate_hz: float            # grid of the indices (events: 1 GHz, index = ns since origin)
     bucket: int               # grid steps per min/max bucket; 0 = keep every sample
-    idx: list = field(default_factory=list)
+    idx: list = field(default_factory=list)   # index arrays; unbucketed runs: each run's start
     val: list = field(default_factory=list)
     count: int = 0
 
@@ -216,8 +224,10 @@ class Series:
         """Samples ``start, start + 1, …`` of the grid."""
         if not len(x):
             return
-        if not self.bucket:
-            self._keep(np.arange(start, start + len(x), dtype=np.int64), x.astype(np.float64))
+        if not self.bucket:   # kept as (start, samples) runs; their indices made once, in take
+            self.idx.append(int(start))
+            self.val.append(x)
+            self.count += len(x)
             return
         oi, ov = self._out(len(x) // self.bucket + 2)   # the one open before, and each passed
         k = _regular_of(x, start, self._cfg, self._st, oi, ov)
@@ -242,8 +252,11 @@ class Series:
             self._keep(oi[:k], ov[:k])
         if not self.count:
             return np.empty(0, np.int64), np.empty(0)
-        idx = self.idx[0] if len(self.idx) == 1 else np.concatenate(self.idx)
-        val = self.val[0] if len(self.val) == 1 else np.concatenate(self.val)
+        if np.ndim(self.idx[0]) == 0:
+            idx = _run_indices(self.idx, self.val)
+        else:
+            idx = self.idx[0] if len(self.idx) == 1 else np.concatenate(self.idx)
+        val = np.concatenate(self.val, dtype=np.float64)
         self.idx, self.val, self.count = [], [], 0
         return idx, val
 
