@@ -54,6 +54,9 @@ MAX_PENDING = 1_000_000
 MAP_REVOLUTIONS = 256
 #: a changed map is logged at least this often (ns of recording), whatever the batch
 MAP_EVERY_NS = 2 * NS_PER_S
+#: the recording stream's calls that may be made in a thread of their own (:meth:`RerunSink.behind`)
+SENT_BEHIND = frozenset({"send_columns", "log", "set_time", "reset_time", "send_blueprint",
+                         "send_recording_start_time_nanos"})
 #: how long closing waits for the viewer or file to take what was sent
 CLOSE_TIMEOUT_S = 60.0
 
@@ -153,6 +156,7 @@ class RerunSink:
         self._wall = time.monotonic()
         self._pending = 0
         self._closed = False
+        self._behind = None
         recording.set_log_time_enabled(False)
         recording.set_log_tick_enabled(False)
         props = {"version": __version__}
@@ -347,14 +351,24 @@ class RerunSink:
             self._tabs = tabs
             self.rec.send_blueprint(to_blueprint(tabs), make_active=True, make_default=True)
 
+    def behind(self, wrap) -> None:
+        """Have the recording stream's sends made elsewhere: ``wrap(recording, calls)`` returns
+        a stand-in that makes ``calls`` in order in a thread of its own
+        (:class:`pipeline.threads.SinkThread`); the other calls wait for them."""
+        self._behind = self.rec = wrap(self.rec, SENT_BEHIND)
+
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
-        self.flush(final=True)
-        self._send_blueprint()
-        self.rec.flush(timeout_sec=CLOSE_TIMEOUT_S)
-        self.rec.disconnect()
+        try:
+            self.flush(final=True)
+            self._send_blueprint()
+            self.rec.flush(timeout_sec=CLOSE_TIMEOUT_S)
+            self.rec.disconnect()
+        finally:
+            if self._behind is not None:
+                self._behind.join()
 
     def __enter__(self):
         return self

@@ -21,6 +21,8 @@ from typing import Iterator
 READ_AHEAD = 8
 #: calls to the results file's writer waiting to be made (each at most one message, <= 0.5 MB)
 WRITE_BEHIND = 8
+#: a sink's sends waiting (each holds arrays the sink has already made: the queue adds no copy)
+SENDS_BEHIND = 256
 #: how often (seconds) a thread blocked on a full or empty queue looks whether to stop
 POLL_S = 0.1
 
@@ -185,13 +187,31 @@ class WriterThread:
 
 
 class SinkThread(WriterThread):
-    """A sink (the rerun sink) run in a thread of its own: ``write`` and ``write_diagnostic``
-    return at once, ``close`` waits for them, closes the sink and ends the thread."""
+    """A sink (the rerun sink) run beside the caller's thread: ``write`` and ``write_diagnostic``
+    return at once, ``close`` waits for them, closes the sink and ends the thread.
+
+    A sink with a ``behind(wrap)`` method keeps its own work (the rerun sink's decimation and
+    batching) in the caller's thread and calls ``wrap(output, calls)``, which puts those calls of
+    its output (rerun's recording stream, whose sends release the GIL) in the thread: the sink's
+    Python in a second thread would only compete with the chains for the GIL.
+    """
 
     def __init__(self, sink, depth: int = WRITE_BEHIND):
-        super().__init__(sink, depth, behind=frozenset({"write", "write_diagnostic"}))
+        self._sink = sink if hasattr(sink, "behind") else None
+        if self._sink is None:
+            super().__init__(sink, depth, behind=frozenset({"write", "write_diagnostic"}))
+        else:
+            sink.behind(lambda output, calls: WriterThread(output, max(depth, SENDS_BEHIND), behind=calls))
+
+    def __getattr__(self, name: str):
+        if self.__dict__.get("_sink") is not None:
+            return getattr(self._sink, name)
+        return super().__getattr__(name)
 
     def close(self) -> None:
+        if self._sink is not None:
+            self._sink.close()
+            return
         try:
             self._call("close", (), {})
         finally:

@@ -74,3 +74,28 @@ def test_a_large_batch_is_flushed_by_its_sample_bound(tmp_path):
     assert len(flushes) == 5 and all(p <= 5000 for p in flushes)   # 4 by the bound, 1 at close
     tt, vv = rrd_column(rrd, "/s")
     assert np.array_equal(vv, x) and np.array_equal(tt, np.arange(20_000) * 1_000_000)
+
+
+def test_a_sink_thread_sends_behind_and_the_rrd_is_the_same(tmp_path):
+    import threading
+
+    from pipeline.threads import SinkThread
+    x = np.random.default_rng(4).standard_normal(50_000)
+    got = {}
+    for name in ("inline", "behind"):
+        rrd = tmp_path / f"{name}.rrd"
+        sink = _sink(rrd, batch_s=0.5)
+        senders = set()
+        send = sink.rec.send_columns
+        sink.rec.send_columns = lambda *a, **k: (senders.add(threading.get_ident()), send(*a, **k))
+        out = SinkThread(sink) if name == "behind" else sink
+        for k in range(50):
+            out.write(Chunk("/fast", 1000 * k, 10_000.0, x[1000 * k: 1000 * (k + 1)]))
+            out.write(Chunk("/slow", 10 * k, 100.0, x[10 * k: 10 * (k + 1)]))
+        out.close()
+        assert (senders == {threading.get_ident()}) == (name == "inline")    # sent in the thread
+        got[name] = {e: rrd_column(rrd, e) for e in ("/fast", "/slow")}
+    assert not sink._behind._thread.is_alive()
+    for e in ("/fast", "/slow"):
+        assert all(np.array_equal(a, b) for a, b in zip(got["inline"][e], got["behind"][e]))
+    assert len(got["behind"]["/fast"][0]) <= 5000 * 5 < len(x)              # decimated: 5 s at 5000/s
