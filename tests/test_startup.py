@@ -6,9 +6,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 DEMO = Path(__file__).resolve().parents[1] / "recordings" / "torque_demo.mcap"
+CLEARANCE_DEMO = DEMO.with_name("clearance_demo.mcap")
 
 #: what answering ``--help`` must not import
 HEAVY = ("numpy", "numba", "scipy", "mcap", "rerun", "matplotlib", "dask", "pipeline.sim")
@@ -41,6 +43,36 @@ def test_a_torque_replay_loads_neither_rerun_nor_the_simulators(tmp_path):
     assert "scipy.signal" not in mods   # its filter designs were kept (pipeline.designs)
     heavy = {m.split(".")[0] for m in mods} & {"rerun", "matplotlib", "dask"}
     assert not heavy and not any(m.startswith("pipeline.sim") for m in mods), mods
+
+
+def test_a_clearance_replay_imports_neither_scipy_interpolate_nor_optimize(tmp_path):
+    argv = ("replay", str(CLEARANCE_DEMO), "--end", "0.01", "--out", str(tmp_path / "r.mcap"), "--quiet")
+    loaded(*argv)
+    mods = loaded(*argv)
+    assert "numba" in mods and "mcap" in mods
+    assert not {"scipy.interpolate", "scipy.optimize", "scipy.signal"} & mods, sorted(mods)
+
+
+def test_a_kept_pchip_is_scipys_bit_for_bit(tmp_path, monkeypatch):
+    from scipy.interpolate import PchipInterpolator
+
+    from pipeline.mcap_source import McapSource
+    from pipeline.rig import parse_rig
+    from stages.clearance.circuit import invert_code
+    from stages.clearance.estimate import calibration_inverse
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    (probe,) = parse_rig(McapSource(CLEARANCE_DEMO).rig_text, "rig").probes
+    y, blade, gap = probe.calibration.arrays()
+    d, k = probe.ld_over_l0, probe.circuit_gain_codes
+    dq = invert_code(gap, d, k) - invert_code(blade, d, k)
+    order = np.argsort(dq)
+    want = PchipInterpolator(dq[order], y[order])
+    first = calibration_inverse(probe)                    # made with scipy, and kept
+    assert len(list(tmp_path.rglob("*.npy"))) == 1
+    second = calibration_inverse(probe)                   # read back
+    for got in (first, second):
+        assert got.breaks.tobytes() == want.x.tobytes() and got.coefs.tobytes() == want.c.tobytes()
 
 
 SIGNAL_IN_IMPORT = """

@@ -6,12 +6,12 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.interpolate import PchipInterpolator
 
 from pipeline import _numba_cache  # noqa: F401  (before numba)
 from numba import njit
 
 from pipeline import Chunk, EventChunk, Stage
+from pipeline.designs import kept
 from pipeline.rig import ProbeRig
 from pipeline.settings import settings_record, state_record
 
@@ -56,8 +56,18 @@ def calibration_inverse(probe: ProbeRig) -> CalibrationInverse:
     qi, qii = invert_code(code_blade, d, k), invert_code(code_gap, d, k)
     dq = qii - qi
     order = np.argsort(dq)
-    p = PchipInterpolator(dq[order], clearance_mm[order])
-    return CalibrationInverse(np.ascontiguousarray(p.x), np.ascontiguousarray(p.c), clearance_mm, -qii)
+    x, y = dq[order], clearance_mm[order]
+    packed = kept(f"PchipInterpolator {x.tobytes().hex()} {y.tobytes().hex()}", lambda: _pchip(x, y))
+    m = len(x)
+    return CalibrationInverse(packed[:m].copy(), packed[m:].reshape(4, m - 1).copy(), clearance_mm, -qii)
+
+
+def _pchip(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """scipy's PCHIP of ``y`` against ``x``: its breakpoints, then its [4, m - 1] coefficients."""
+    from scipy.interpolate import PchipInterpolator
+
+    p = PchipInterpolator(x, y)
+    return np.concatenate([p.x, p.c.ravel()])
 
 
 @njit(cache=True, nogil=True)
