@@ -62,7 +62,9 @@ class Group:
 class McapScan:
     """Schemas, channels, attachments and metadata met so far, and the message groups.
 
-    ``report(problem)`` receives every damaged or missing part (None: ignore them).
+    ``report(problem)`` receives every damaged or missing part (None: ignore them);
+    ``log(definition)`` each schema and channel definition met, ``(kind, id, value)`` for
+    :meth:`define` (a pass taking over records read before: :class:`pipeline.mcap_summary.Head`).
     """
 
     f: object
@@ -72,6 +74,7 @@ class McapScan:
     attachments: dict[str, bytes] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     last_ns: int | None = None  # latest message time read so far
+    log: Callable[[tuple], None] | None = None
 
     def __post_init__(self):
         self.size = os.fstat(self.f.fileno()).st_size
@@ -165,11 +168,19 @@ class McapScan:
 
     def _definition(self, opcode: int, b: Body) -> None:
         if opcode == SCHEMA:
-            sid = b.u16()
-            self.schemas[sid] = b.string()
+            key = b.u16()
+            definition = ("schemas", key, b.string())
         else:
-            cid, sid = b.u16(), b.u16()
-            self.channels[cid] = (b.string(), sid)
+            key, sid = b.u16(), b.u16()
+            definition = ("channels", key, (b.string(), sid))
+        self.define(*definition)
+        if self.log is not None:
+            self.log(definition)
+
+    def define(self, kind: str, key: int, value) -> None:
+        """Schema ``key`` is named ``value`` (``kind`` "schemas"), or channel ``key`` is
+        ``value`` = (topic, schema id) ("channels")."""
+        getattr(self, kind)[key] = value
 
     def _message(self, b: Body) -> Message:
         cid, _seq, log_time, _pub = struct.unpack("<HIQQ", b.take(22))

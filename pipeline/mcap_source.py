@@ -11,6 +11,7 @@ about its recording, shared with :class:`pipeline.follow.FollowSource`.
 from __future__ import annotations
 
 from collections import Counter
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
@@ -20,7 +21,7 @@ from .diagnostics import Coalescer, Diagnostic
 from .errors import UserError
 from .mcap_records import MAGIC
 from .mcap_scan import McapScan, Problem, time_ordered
-from .mcap_summary import read_summary
+from .mcap_summary import SummaryInfo, open_recording, read_summary
 from .proto import BLADE_PASSAGES, SAMPLE_CHUNK
 from .quality import QualityConfig
 from .rechunk import ChannelState, Rechunker, message_problem
@@ -38,7 +39,7 @@ class RecordingError(UserError, ValueError):
 
 def _open(path: Path):
     try:
-        f = open(path, "rb")
+        f = open_recording(path)
     except OSError as e:
         raise RecordingError(f"{path}: cannot open: {e.strerror}") from None
     head = f.read(len(MAGIC))
@@ -124,30 +125,58 @@ class McapSource(RecordingReader):
         channels are delivered as floats with NaN for untrusted samples.
     quality_config : QualityConfig
         How long a run must be to be flat or clipped.
+    summary : SummaryInfo, optional
+        The file's summary as another source of it read it (:attr:`info`), not read again; a
+        summary-less file's records that source read are taken over by the first iteration.
     """
 
     def __init__(self, path: str | Path, topics=None, *, start_s: float | None = None,
                  end_s: float | None = None, chunk_ms: float | None = None,
                  on_gap: Callable[[str, int, int], None] | None = None,
                  on_problem: Callable[[Diagnostic], None] | None = None,
-                 quality: bool | Iterable[str] = False, quality_config: QualityConfig = QualityConfig()):
+                 quality: bool | Iterable[str] = False, quality_config: QualityConfig = QualityConfig(),
+                 summary: SummaryInfo | None = None):
         super().__init__(path, topics, on_problem)
         self.start_s, self.end_s, self.chunk_ms, self.on_gap = start_s, end_s, chunk_ms, on_gap
         self.quality, self.quality_config = quality, quality_config
-        self._read_summary()
+        if summary is None:
+            with _open(self.path) as f:
+                summary = read_summary(f)
+        self.info = summary
+        self._summarised()
         self._check_topics()
 
-    def _read_summary(self) -> None:
+    def _summarised(self) -> None:
         """The summary's channels, time span, attachments and metadata (:mod:`pipeline.mcap_summary`)."""
-        with _open(self.path) as f:
-            info = read_summary(f)
+        info = self.info
         self.summary, self.index_problem = info.summary, info.index_problem
         self.available, self.origin_ns, self.end_ns = info.available, info.origin_ns, info.end_ns
         self.attachments, self.metadata = info.attachments, info.metadata
 
+    @property
+    def end_known(self) -> bool:
+        """Whether :attr:`end_ns` is the data's end: a summary-less file's is known once it was
+        read to its end (iterate the source)."""
+        return self.info.end_known
+
+    def find(self, topics: Iterable[str] = (), attachment: str | None = None) -> None:
+        """A summary-less file read on until ``topics`` are in :attr:`available` and
+        ``attachment`` in :attr:`attachments`, or to its end (a finished file's summary has them)."""
+        head, want = self.info.head, set(topics)
+        if head is not None:
+            head.until(lambda: want <= self.available.keys()
+                       and (attachment is None or attachment in self.attachments))
+            self._summarised()
+
+    @property
+    def rig_text(self) -> str | None:
+        self.find(attachment=RIG_ATTACHMENT)
+        return super().rig_text
+
     def _check_topics(self) -> None:
         if self.topics is None:
             return
+        self.find(self.topics)
         missing = [t for t in self.topics if t not in self.available]
         if missing:
             have = ", ".join(sorted(self.available)) or "none"
@@ -158,10 +187,8 @@ class McapSource(RecordingReader):
                 f"{self.path}: channel {wrong[0]} has schema {self.available[wrong[0]]!r}, "
                 f"expected {SAMPLE_CHUNK} or {BLADE_PASSAGES}")
 
-    def _groups(self, scan: McapScan, first_ns: int | None = None, hi_ns: int | None = None):
-        """The message groups of the chunks overlapping ``first_ns..hi_ns`` (the index's, if any)."""
-        if self.summary is None:
-            return scan.linear()
+    def _indexed(self, scan: McapScan, first_ns: int | None = None, hi_ns: int | None = None):
+        """The message groups of the summary's chunks overlapping ``first_ns..hi_ns``."""
         s = self.summary
         scan.schemas.update({k: v.name for k, v in s.schemas.items()})
         scan.channels.update({k: (c.topic, c.schema_id) for k, c in s.channels.items()})
@@ -213,11 +240,15 @@ class McapSource(RecordingReader):
         self.channels = grid.channels
         self.position_ns = origin
         wanted = set(topics)
-        with _open(self.path) as f:
-            scan = McapScan(f, report=self._scan_problem)
+        head = self.info.head
+        with _open(self.path) if head is None else nullcontext() as f:
+            if head is None:
+                scan = McapScan(f, report=self._scan_problem)
+                groups = self._indexed(scan, first_ns, hi_ns)
+            else:   # the records planning read, then on: one pass over the file
+                scan, groups = head.take(self._scan_problem)
             unknown: set[int] = set()
-            for m in time_ordered(self._groups(scan, first_ns, hi_ns), on_reorder=self._reordered,
-                                  on_duplicate=self._duplicate):
+            for m in time_ordered(groups, on_reorder=self._reordered, on_duplicate=self._duplicate):
                 if m.log_time < first_ns or (hi_ns is not None and m.log_time >= hi_ns):
                     continue
                 ch = scan.channels.get(m.channel_id)
@@ -242,6 +273,7 @@ class McapSource(RecordingReader):
                     if ev is not None:
                         yield ev
         yield from grid.flush()
+        self._summarised()   # a summary-less file's end, now read to it
         self._ends(topics, grid)
         self._coalesce.flush()
 
@@ -264,25 +296,37 @@ class McapSource(RecordingReader):
 
     def rates(self, topics: Iterable[str]) -> dict[str, float]:
         """The rate of each SampleChunk topic, from its first readable message (the first one
-        the source keeps: :func:`pipeline.rechunk.message_problem`)."""
+        the source keeps: :func:`pipeline.rechunk.message_problem`); a summary-less file's from
+        the records it has read, read on as far as needed."""
+        topics = list(topics)
+        self.find(topics)
         want = {t for t in topics if self.available.get(t) == SAMPLE_CHUNK}
         out: dict[str, float] = {}
         if not want or self.origin_ns is None:
             return out
-        with _open(self.path) as f:
+        head = self.info.head
+        if head is not None:
+            self._first_rates(head.scan, head.groups(), want, out)
+            self._summarised()   # (the origin from the records read)
+            if len(out) == len(want) or head.kept is not None:
+                return out
+        with _open(self.path) as f:   # more read than a head keeps: read again
             scan = McapScan(f)
-            for m in time_ordered(self._groups(scan)):
-                topic = scan.channels.get(m.channel_id, ("", 0))[0]
-                if topic in want and topic not in out:
-                    try:
-                        t0, rate, _, _ = decode_samples(m.data)
-                    except CodecError:
-                        continue
-                    if message_problem(t0, rate, m.log_time, self.origin_ns) is None:
-                        out[topic] = rate
-                    if len(out) == len(want):
-                        break
+            self._first_rates(scan, self._indexed(scan) if head is None else scan.linear(), want, out)
         return out
+
+    def _first_rates(self, scan: McapScan, groups, want: set[str], out: dict[str, float]) -> None:
+        for m in time_ordered(groups):
+            topic = scan.channels.get(m.channel_id, ("", 0))[0]
+            if topic in want and topic not in out:
+                try:
+                    t0, rate, _, _ = decode_samples(m.data)
+                except CodecError:
+                    continue
+                if message_problem(t0, rate, m.log_time, self.origin_ns) is None:
+                    out[topic] = rate
+                if len(out) == len(want):
+                    return
 
     def progress(self) -> float:
         """Fraction of the selected time range read so far."""

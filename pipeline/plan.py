@@ -14,6 +14,8 @@ recording's summary through the chain registry (:mod:`pipeline.chains`):
   checks of :mod:`pipeline.quality` (the chains' analog inputs: tachometers, probe codes; a
   once-per-revolution TTL, flat by nature, does not);
 - the recording's other signal channels (a simulator's truth), for sinks that show raw signals;
+  a summary-less recording is read only as far as planning needs (its first chunks, on to the
+  rig's channels), and its duration is known once the replay has read it (:mod:`pipeline.mcap_summary`);
 - each chain's display with its rig sections, for the rerun sink.
 
 A :class:`ReplayPlan` holds the result. :func:`pipeline.replay.replay` runs it; its source and
@@ -22,7 +24,7 @@ sinks take what they need from it, not from the rig.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +34,7 @@ from .display import Displays
 from .errors import UserError
 from .graph import source_signals
 from .mcap_source import McapSource, RecordingError
+from .mcap_summary import SummaryInfo
 from .proto import BLADE_PASSAGES, SAMPLE_CHUNK
 from .rig import Rig, load_rig, parse_rig
 from .stage import Stage
@@ -59,7 +62,7 @@ class ReplayPlan:
     recording: Path
     rig: Rig
     origin_ns: int                       # sample index 0: the recording's earliest message time
-    duration_s: float
+    duration_s: float | None             # None: a summary-less recording, not read to its end yet
     chains: tuple[PlannedChain, ...]     # the chains that run
     inputs: tuple[str, ...]              # the recording channels they read, in dependency order
     checked: tuple[str, ...]             # of those, the ones that get the sample-quality checks
@@ -68,6 +71,8 @@ class ReplayPlan:
     diagnostics: tuple[Diagnostic, ...]  # found while planning (chains left out)
     displays: Displays                   # each chain's display with its rig sections
     others_left_out: int = 0             # other channels beyond MAX_OTHERS
+    summary: SummaryInfo | None = field(default=None, compare=False, repr=False)
+                                         # the recording's summary, for the replay's source
 
     def stages(self) -> list[Stage]:
         """Fresh stages of every chain that runs (stages keep state: one list per run)."""
@@ -83,10 +88,10 @@ def recording_rig(source: McapSource, rig_path: str | Path | None) -> Rig:
     return parse_rig(source.rig_text, f"{source.path}:rig.toml")
 
 
-def plan_replay(recording: str | Path, rig: Rig | str | Path | None = None) -> ReplayPlan:
-    """The plan of replaying ``recording`` with ``rig`` (a parsed rig, a rig file, or None for
-    the recording's attachment)."""
-    source = McapSource(recording)
+def plan_replay(recording: str | Path | McapSource, rig: Rig | str | Path | None = None) -> ReplayPlan:
+    """The plan of replaying ``recording`` (a path, or a source of it) with ``rig`` (a parsed
+    rig, a rig file, or None for the recording's attachment)."""
+    source = recording if isinstance(recording, McapSource) else McapSource(recording)
     if source.origin_ns is None:
         raise RecordingError(f"{recording}: no message could be read")
     if not isinstance(rig, Rig):
@@ -121,11 +126,12 @@ def resolve(rig: Rig, source: McapSource) -> ReplayPlan:
     others = tuple(t for t, s in source.available.items()
                    if s in (SAMPLE_CHUNK, BLADE_PASSAGES) and t not in inputs)
     return ReplayPlan(
-        recording=source.path, rig=rig, origin_ns=source.origin_ns, duration_s=source.duration_s,
+        recording=source.path, rig=rig, origin_ns=source.origin_ns,
+        duration_s=source.duration_s if source.end_known else None,
         chains=tuple(planned for planned, _ in kept), inputs=inputs,
         checked=tuple(t for t in inputs if t in analog),
         others=others[:MAX_OTHERS], others_left_out=max(0, len(others) - MAX_OTHERS),
-        diagnostics=tuple(dropped), displays=displays(rig))
+        diagnostics=tuple(dropped), displays=displays(rig), summary=source.info)
 
 
 def _mixed_rates(chain: list[Stage], rates: dict[str, float], producer: dict[str, Stage]) -> dict | None:
@@ -157,6 +163,7 @@ def _mixed_rates(chain: list[Stage], rates: dict[str, float], producer: dict[str
 def _check_channels(named: list[tuple[ChainSpec, Any]], source: McapSource) -> None:
     """Every channel the rig names must be in the recording (a clear error before any work)."""
     channels = [kc for spec, section in named for kc in spec.inputs(section)]
+    source.find(t for _, t in channels)
     missing = [f"{t} ({key})" for key, t in channels if t not in source.available]
     if missing:
         have = ", ".join(sorted(source.available)) or "none"

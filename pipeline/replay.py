@@ -80,9 +80,8 @@ def check_request(plan: ReplayPlan, start_s: float | None, end_s: float | None,
     """What cannot give any result, as a one-line error before anything is written: a
     ``--start`` at or after the recording's end, ``--topics`` patterns that match nothing this
     replay writes (``each``: any pattern that matches nothing, a typo)."""
-    if start_s is not None and start_s >= plan.duration_s:
-        raise UserError(f"--start {start_s:g} s is not before the end of {plan.recording.name} "
-                        f"({plan.duration_s:.3f} s)")
+    if start_s is not None and plan.duration_s is not None:
+        _check_start(plan, start_s, plan.duration_s)
     if start_s is not None and end_s is not None and end_s <= start_s:
         raise UserError(f"--end {end_s:g} is not after --start {start_s:g}")
     patterns = list(topics or ())
@@ -90,6 +89,12 @@ def check_request(plan: ReplayPlan, start_s: float | None, end_s: float | None,
     if unmatched and (each or len(unmatched) == len(patterns)):
         raise UserError(f"--topics {' '.join(unmatched)}: matches no topic this replay writes "
                         f"(it writes: {', '.join(written)})")
+
+
+def _check_start(plan: ReplayPlan, start_s: float, duration_s: float) -> None:
+    if start_s >= duration_s:
+        raise UserError(f"--start {start_s:g} s is not before the end of {plan.recording.name} "
+                        f"({duration_s:.3f} s)")
 
 
 def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None = None,
@@ -110,7 +115,8 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
     stops the replay between two chunks with the results finished
     (:class:`~pipeline.reliability.ReplayInterrupted`); a recording of which no sample of the
     chains' inputs could be read is a :class:`~pipeline.mcap_source.RecordingError`, after the
-    results (with their ``/diagnostics``) are finished. ``threads`` (default: the cores
+    results (with their ``/diagnostics``) are finished, as is a ``start_s`` past the end of a
+    summary-less recording (whose end the planning did not read to). ``threads`` (default: the cores
     available) of 2 or more read the recording ahead and write the results behind the chains,
     each in a thread of its own (:mod:`pipeline.threads`; the same results, byte for byte).
     """
@@ -130,12 +136,13 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
                               quality=plan.checked, stop=lambda: stop.requested)
     else:
         source = McapSource(plan.recording, topics=inputs, start_s=start_s, end_s=end_s,
-                            chunk_ms=chunk_ms, on_problem=problems.report, quality=plan.checked)
+                            chunk_ms=chunk_ms, on_problem=problems.report, quality=plan.checked,
+                            summary=plan.summary)
     pipelined = (available_cores() if threads is None else threads) > 1
     lo = start_s or 0.0
-    hi = plan.duration_s if end_s is None else min(end_s, plan.duration_s)
-    progress = Progress(f"replay {plan.recording.name}", None if follow else max(0.0, hi - lo),
-                        quiet=quiet)
+    known = None if follow or plan.duration_s is None else plan.duration_s
+    span = None if known is None else max(0.0, (known if end_s is None else min(end_s, known)) - lo)
+    progress = Progress(f"replay {plan.recording.name}", span, quiet=quiet)
     t0 = time.perf_counter()
     with stop:   # from the results file's creation on, a signal only asks to stop
         mcap_sink = None
@@ -169,12 +176,16 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
         done = mcap_sink.complete_ns() if mcap_sink is not None else source.position_ns
         raise ReplayInterrupted((done - plan.origin_ns) / NS_PER_S if done is not None else 0.0,
                                 stop.signum)
+    if not follow and known is None and start_s is not None:
+        _check_start(plan, start_s, source.duration_s)   # now that the end is read
     if plan.inputs and n_in == 0:
         raise RecordingError(f"{plan.recording}: no sample of {', '.join(plan.inputs)} could be "
                              "read (see the problems above, also in the results' /diagnostics)")
     progress.done()
-    if follow:
-        lo, hi = 0.0, source.duration_s
+    lo = 0.0 if follow else lo
+    hi = source.duration_s if known is None else known
+    if end_s is not None and not follow:
+        hi = min(end_s, hi)
     lines = [line for chain, st in built if chain.spec.summary for line in chain.spec.summary(st)]
     return ReplayStats(max(0.0, hi - lo), time.perf_counter() - t0, n_in, problems.kinds, lines)
 

@@ -1,11 +1,14 @@
 """Damaged recordings: the source delivers exactly the trusted data and reports each problem."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from _damage import chunks, data_end, write
 from pipeline.mcap_source import McapSource
 
+DEMO = Path(__file__).resolve().parents[1] / "recordings" / "clearance_demo.mcap"
 RATE = 1000.0
 N = 20_000          # 20 s per channel, messages of 500 samples (0.5 s), ~one message pair per chunk
 
@@ -242,3 +245,59 @@ def test_source_delivers_exactly_the_messages_kept(tmp_path, data):
     gaps = {t: sum(1 for d in src.diagnostics if d.kind == "gap" and d.topic == t) for t in topics}
     assert sum(gaps.values()) >= 1 if any(dropped_runs.values()) else sum(gaps.values()) == 0
     assert {d.kind for d in src.diagnostics} <= {"gap", "overlap", "reordered", "unfinished", "ended_early"}
+
+
+def everything(src):
+    """Every chunk (its signal, place and samples) and every diagnostic of one pass of ``src``."""
+    out = [(c.signal, c.start, c.samples.tobytes()) for c in src]
+    return out, [(d.kind, d.topic, d.t_ns, d.detail) for d in src.diagnostics]
+
+
+@pytest.mark.parametrize("head_bytes", [None, 1000])
+def test_a_pass_taking_over_what_planning_read_is_a_fresh_pass(tmp_path, monkeypatch, head_bytes):
+    """A summary-less file's records read for planning (its first chunks, on to the first
+    message of a channel that starts late), with their problems, are taken over by the first
+    pass: it gives what a pass reading the file anew gives (the second one), damage and all; so
+    does a head too big to keep (``HEAD_BYTES``)."""
+    import pipeline.mcap_summary as summary
+    if head_bytes is not None:
+        monkeypatch.setattr(summary, "HEAD_BYTES", head_bytes)
+    x = np.random.default_rng(5).standard_normal(20_000)
+    msgs = [("/a", RATE, k * 10**9 // 2, x[k * 500:(k + 1) * 500]) for k in range(40)]
+    msgs += [("/b", RATE, k * 10**9 // 2, x[k * 500:(k + 1) * 500]) for k in range(12, 40)]
+    write_messages(tmp_path / "w.mcap", sorted(msgs, key=lambda m: m[2]), finish=False)
+    data = (tmp_path / "w.mcap").read_bytes()
+    cs = chunks(data)
+    (a1, b1), (a2, b2) = cs[6], cs[7]
+    bad = bytearray(data[:a1] + data[a2:b2] + data[a1:b1] + data[b2:])   # reordered
+    bad[cs[3][0] + 60] ^= 0xFF                                           # corrupt
+    (tmp_path / "d.mcap").write_bytes(bytes(bad))
+    src = McapSource(tmp_path / "d.mcap", chunk_ms=100)
+    assert src.summary is None and not src.end_known and "/b" not in src.available
+    assert src.rates(["/a", "/b"]) == {"/a": RATE, "/b": RATE}
+    first = everything(src)
+    assert src.end_known and src.duration_s == pytest.approx(20.0)
+    assert first == everything(src)
+    assert {k for k, *_ in first[1]} >= {"corrupt", "reordered", "unfinished", "gap"}
+
+
+@pytest.mark.skipif(not Path("/proc/self/io").exists(), reason="counts the bytes read in /proc/self/io")
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_replay_reads_a_summary_less_recording_once(tmp_path, threads):
+    """Planning (channels, rig, rates) and the replay's pass share one linear scan of a file
+    without a summary: a replay reads its bytes once (before: four times)."""
+    from pipeline.replay import replay
+
+    data = DEMO.read_bytes()
+    path = tmp_path / "unfinished.mcap"
+    path.write_bytes(data[:data_end(data)])
+
+    def read_bytes():   # by this process, from any file (the kernels are loaded by the first replay)
+        return int(next(line.split()[1] for line in open("/proc/self/io") if line.startswith("rchar")))
+
+    replay(path, out=tmp_path / "r.mcap", threads=threads)
+    before = read_bytes()
+    stats = replay(path, out=tmp_path / "r.mcap", threads=threads)
+    read = read_bytes() - before
+    assert stats.recording_s == pytest.approx(1.0) and stats.problems["unfinished"] == 1
+    assert path.stat().st_size <= read < 1.05 * path.stat().st_size

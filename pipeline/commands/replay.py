@@ -129,6 +129,7 @@ def run(args) -> int:
 
 def _run_one(args) -> int:
     from ..errors import UserError
+    from ..mcap_source import McapSource
     from ..plan import plan_replay
     from ..reliability import ReplayInterrupted
     from ..replay import check_request, replay, written_topics
@@ -142,8 +143,9 @@ def _run_one(args) -> int:
     if args.follow:
         from ..follow import wait_for_data
         wait_for_data(rec, args.follow_timeout)
-    plan = plan_replay(rec, _rig(rec, args.rig, args.reading
-                                 or ("causal" if args.follow or args.realtime else None)))
+    source = McapSource(rec)   # read once: planning and the replay share what it read
+    plan = plan_replay(source, _rig(source, args.rig, args.reading
+                                    or ("causal" if args.follow or args.realtime else None)))
     check_request(plan, None if args.follow else args.start, args.end, args.topics,
                   written_topics(plan, plan.stages(), args.raw), each=True)
     live = RerunOutput(args, plan, command=command)
@@ -169,18 +171,17 @@ def _run_one(args) -> int:
     return 0
 
 
-def _rig(rec: Path, rig_path: Path | None, reading: str | None):
-    """The rig to replay with (``--rig`` or the attachment), its ``[torque] reading`` set to
-    ``reading`` if given (the results file's rig says so)."""
+def _rig(source, rig_path: Path | None, reading: str | None):
+    """The rig to replay ``source`` with (``--rig`` or the attachment), its ``[torque] reading``
+    set to ``reading`` if given (the results file's rig says so)."""
     if reading is None:
         return rig_path
     import copy
 
-    from ..mcap_source import McapSource
     from ..plan import recording_rig
     from ..rig import dump_rig, parse_rig
 
-    rig = recording_rig(McapSource(rec), rig_path)
+    rig = recording_rig(source, rig_path)
     if rig.torque is None:
         return rig
     raw = copy.deepcopy(rig.raw)
