@@ -20,10 +20,10 @@ NAMES = {HEADER: "header", FOOTER: "footer", SCHEMA: "schema", CHANNEL: "channel
          MESSAGE: "message", CHUNK: "chunk", 0x07: "message index", 0x08: "chunk index",
          ATTACHMENT: "attachment", 0x0A: "attachment index", 0x0B: "statistics",
          METADATA: "metadata", 0x0D: "metadata index", 0x0E: "summary offset", DATA_END: "data end"}
-#: decompressed data are read in pieces of this size, and never more than the chunk header's
-#: uncompressed size (plus one byte, to tell a longer stream): memory follows what the data
-#: really hold, whatever the compressed frame declares
-DECOMPRESS_PIECE = 1 << 20
+#: decompressed data are read in pieces of up to this size (a chunk of a bench file in one), never
+#: more than the chunk header's uncompressed size (plus one byte, to tell a longer stream): memory
+#: follows what the data really hold, whatever the compressed frame declares
+DECOMPRESS_PIECE = 1 << 26
 
 
 class Damaged(Exception):

@@ -38,7 +38,7 @@ class Problem(NamedTuple):
 class Message(NamedTuple):
     log_time: int
     channel_id: int
-    data: bytes
+    data: memoryview   # into its chunk's decompressed bytes (not copied)
 
 
 @dataclass
@@ -184,7 +184,7 @@ class McapScan:
 
     def _message(self, b: Body) -> Message:
         cid, _seq, log_time, _pub = struct.unpack("<HIQQ", b.take(22))
-        return Message(log_time, cid, bytes(b.take(b.end - b.pos)))
+        return Message(log_time, cid, b.take(b.end - b.pos))
 
     def _attachment(self, body: bytes) -> None:
         b = Body(body)

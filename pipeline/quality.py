@@ -68,16 +68,17 @@ QUALITY_STATE = np.dtype([
 
 
 @njit(cache=True, nogil=True)
-def quality_kernel(buf, n_held, final, cfg, st, flags):
+def quality_kernel(buf, n_finite, final, cfg, st, flags):
     """Flag the untrusted samples of one channel's stream, one pass over ``buf``.
 
     Parameters
     ----------
     buf : ndarray of float
-        The samples held back by the last pass (``n_held`` of them), then the new ones. NaN and
-        ±Inf become NaN in place.
-    n_held : int
-        How many samples at the start of ``buf`` were checked for non-finite values already.
+        The samples held back by the last pass, then the new ones. NaN and ±Inf become NaN in
+        place.
+    n_finite : int
+        How many samples at the start of ``buf`` are known finite (checked by the last pass, or
+        all of them when the new ones are integer codes).
     final : bool
         A gap or the end of the stream follows: release every sample (no run is held back).
     cfg : record of :data:`QUALITY_SETTINGS`
@@ -95,7 +96,7 @@ def quality_kernel(buf, n_held, final, cfg, st, flags):
         still shorter than ``cfg.flat_len`` (all of them if ``final``).
     """
     n = len(buf)
-    for k in range(n_held, n):
+    for k in range(n_finite, n):
         if not np.isfinite(buf[k]):
             buf[k] = np.nan
             flags[k] = NONFINITE
@@ -143,10 +144,10 @@ def quality_kernel(buf, n_held, final, cfg, st, flags):
 
 
 @njit(cache=True, nogil=True)
-def _quality_of(buf, n_held, final, cfg, st, flags):
+def _quality_of(buf, n_finite, final, cfg, st, flags):
     # QualityCheck calls the kernel through this, with its records' one-element arrays: numba
     # takes an array argument in about half the time of a record (one call per message)
-    return quality_kernel(buf, n_held, final, cfg[0], st[0], flags)
+    return quality_kernel(buf, n_finite, final, cfg[0], st[0], flags)
 
 
 class QualityCheck:
@@ -187,21 +188,25 @@ class QualityCheck:
         """Check ``x`` (first sample at ``start``); return the samples released ``(start, array)``."""
         if not len(self.held):
             self.held_start = start
-        buf = np.concatenate([self.held, x.astype(self.dtype)]) if len(self.held) \
-            else np.array(x, dtype=self.dtype)
-        return self._run(buf, final=False)
+        h = len(self.held)
+        buf = np.empty(h + len(x), self.dtype)   # the held samples and x, converted in one pass
+        buf[:h] = self.held
+        buf[h:] = x
+        finite = len(buf) if x.dtype.kind in "iu" else h   # (integer codes are)
+        return self._run(buf, False, finite)
 
     def flush(self) -> tuple[int, np.ndarray]:
         """Release what is held back (a gap or the end closes the last run)."""
-        out = self._run(self.held, final=True)
+        out = self._run(self.held, True, len(self.held))
         self.state["run_value"], self.state["run_length"] = np.nan, 0
         self.coalescer.flush(self.topic)
         return out
 
-    def _run(self, buf: np.ndarray, final: bool) -> tuple[int, np.ndarray]:
+    def _run(self, buf: np.ndarray, final: bool, finite: int) -> tuple[int, np.ndarray]:
+        """Check ``buf`` (its first ``finite`` samples known finite); release what may be."""
         base = self.held_start
         flags = np.zeros(len(buf), np.int8)
-        n = _quality_of(buf, len(self.held), final, self._cfg, self._st, flags)
+        n = _quality_of(buf, finite, final, self._cfg, self._st, flags)
         self.held = buf[n:].copy()
         self.held_start = base + n
         out, flags = buf[:n], flags[:n]
