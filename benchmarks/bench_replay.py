@@ -6,7 +6,7 @@
 - ``--rerun FILE.rrd``: what it adds to the same slope;
 - peak memory (VmHWM) of a replay of the first 2 s and of the whole recording;
 - start-up: ``python -X importtime`` of ``rotorscope --help``, the wall time of ``--help`` and
-  of a replay of 0.01 s, numba's cache warm;
+  of a replay of 0.01 s of each recording, numba's cache warm;
 - where the pipelined replay's time goes: CPU of the chains' thread and of the reading and
   writing threads (in-process, ``time.thread_time``), the floor it sets on a 2-core machine.
 
@@ -34,7 +34,8 @@ ROUNDS = 3
 #: wall-time runs of the start-up commands (median)
 STARTUP_RUNS = 5
 #: the imports whose cumulative time the start-up figures name
-HEAVY = ("numpy", "numba", "scipy.signal", "scipy.interpolate", "mcap", "rerun", "stages.torque.chain")
+HEAVY = ("numpy", "numba", "scipy.linalg", "scipy.signal", "scipy.interpolate", "mcap", "rerun",
+         "stages.torque.chain", "stages.clearance.chain")
 RSS_SCRIPT = """
 import sys
 from pipeline.replay import replay
@@ -142,17 +143,22 @@ def _in_process(rec: Path, out: Path) -> str:
             f"--threads 1, {rec_s / two:.0f}x pipelined [{load()}]")
 
 
-def startup_notes(tmp: Path, rec: Path) -> list[str]:
-    short = ["replay", str(rec), "--out", str(tmp / "s.mcap"), "--quiet", "--end", "0.01"]
-    _run(*short)   # the cache warm
+def startup_notes(tmp: Path, recs: dict[str, Path]) -> list[str]:
+    """``--help`` and a replay of 0.01 s of each recording: wall time and what it imports."""
     helps = [_run("--help") for _ in range(STARTUP_RUNS)]
-    shorts = [_run(*short) for _ in range(STARTUP_RUNS)]
-    imports = _imports(*short)
-    return [f"start-up: `python -X importtime -m pipeline --help` imports for "
-            f"{_imports('--help')['total']:.2f} s; `python -m pipeline --help` {statistics.median(helps):.2f} s "
-            f"wall, a replay of 0.01 s {statistics.median(shorts):.2f} s wall (medians of {STARTUP_RUNS}, "
-            f"numba's cache warm); that replay imports for {imports.pop('total'):.2f} s, of which "
-            + ", ".join(f"{k} {v:.2f} s" for k, v in imports.items()) + f" [{load()}]"]
+    notes = [f"start-up: `python -X importtime -m pipeline --help` imports for "
+             f"{_imports('--help')['total']:.2f} s; `python -m pipeline --help` "
+             f"{statistics.median(helps):.2f} s wall (median of {STARTUP_RUNS}) [{load()}]"]
+    for kind, rec in recs.items():
+        short = ["replay", str(rec), "--out", str(tmp / "s.mcap"), "--quiet", "--end", "0.01"]
+        _run(*short)   # the cache warm
+        shorts = [_run(*short) for _ in range(STARTUP_RUNS)]
+        imports = _imports(*short)
+        notes.append(f"start-up, {kind}: a replay of 0.01 s {statistics.median(shorts):.2f} s wall "
+                     f"(median of {STARTUP_RUNS}, numba's cache warm); it imports for "
+                     f"{imports.pop('total'):.2f} s, of which "
+                     + ", ".join(f"{k} {v:.2f} s" for k, v in imports.items()) + f" [{load()}]")
+    return notes
 
 
 def run() -> tuple[list[Row], list[str]]:
@@ -163,7 +169,7 @@ def run() -> tuple[list[Row], list[str]]:
     for kind, dur, seed in RECORDINGS:
         rec = recs[kind] = tmp / f"{kind}_{dur:g}s.mcap"
         _run("simulate", kind, "--out", str(rec), "--duration", str(dur), "--seed", str(seed))
-    notes += startup_notes(tmp, recs["torque"])
+    notes += startup_notes(tmp, recs)
     for kind, dur, _ in RECORDINGS:
         rec = recs[kind]
         s = slopes(rec, dur, tmp, {"1 thread": ["--threads", "1"], "pipelined": [],

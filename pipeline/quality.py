@@ -51,6 +51,11 @@ class QualityConfig:
 
 
 NONFINITE, FLAT, CLIPPED = 1, 2, 3
+#: a checked channel's samples are converted into buffers of about this many seconds, one push
+#: after the other, so that processing chunks spanning several messages are views, not copies
+BUFFER_S = 1.0
+#: ... and of at least this many samples
+MIN_BUFFER = 1 << 16
 
 #: the checks' settings for one channel
 QUALITY_SETTINGS = np.dtype([
@@ -177,7 +182,11 @@ class QualityCheck:
         self.dtype = np.dtype(np.float64) if self.integer else np.dtype(dtype)
         self.flat_len = max(config.flat_min_samples, math.ceil(config.flat_s * rate_hz))
         self.merge = max(1, round(config.merge_s * rate_hz))
-        self.held = np.empty(0, self.dtype)   # the last run, until it ends or is long enough
+        # the samples converted so far lie one after the other in `_buf`; `_buf[_lo:_hi]` is the
+        # last run, held back until it ends or is long enough; its first sample is `held_start`
+        self._room = max(MIN_BUFFER, math.ceil(BUFFER_S * rate_hz))
+        self._buf = np.empty(0, self.dtype)
+        self._lo = self._hi = 0
         self.held_start = 0
         self.settings = settings_record(QUALITY_SETTINGS, integer=self.integer, flat_len=self.flat_len,
                                         clip_run=config.clip_run)
@@ -186,18 +195,22 @@ class QualityCheck:
 
     def push(self, start: int, x: np.ndarray) -> tuple[int, np.ndarray]:
         """Check ``x`` (first sample at ``start``); return the samples released ``(start, array)``."""
-        if not len(self.held):
+        h = self._hi - self._lo
+        if not h:
             self.held_start = start
-        h = len(self.held)
-        buf = np.empty(h + len(x), self.dtype)   # the held samples and x, converted in one pass
-        buf[:h] = self.held
-        buf[h:] = x
+        if self._hi + len(x) > len(self._buf):   # a new buffer, the held samples first
+            new = np.empty(max(self._room, h + len(x)), self.dtype)
+            new[:h] = self._buf[self._lo:self._hi]
+            self._buf, self._lo, self._hi = new, 0, h
+        buf = self._buf[self._lo:self._hi + len(x)]
+        buf[h:] = x                               # converted as it is copied
+        self._hi += len(x)
         finite = len(buf) if x.dtype.kind in "iu" else h   # (integer codes are)
         return self._run(buf, False, finite)
 
     def flush(self) -> tuple[int, np.ndarray]:
         """Release what is held back (a gap or the end closes the last run)."""
-        out = self._run(self.held, True, len(self.held))
+        out = self._run(self._buf[self._lo:self._hi], True, self._hi - self._lo)
         self.state["run_value"], self.state["run_length"] = np.nan, 0
         self.coalescer.flush(self.topic)
         return out
@@ -207,7 +220,7 @@ class QualityCheck:
         base = self.held_start
         flags = np.zeros(len(buf), np.int8)
         n = _quality_of(buf, finite, final, self._cfg, self._st, flags)
-        self.held = buf[n:].copy()
+        self._lo += n
         self.held_start = base + n
         out, flags = buf[:n], flags[:n]
         if flags.any():

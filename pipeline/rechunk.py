@@ -285,9 +285,28 @@ def _views(parts: list[np.ndarray], edges: np.ndarray, lo: int, hi: int) -> list
 
 
 def _take(parts: list[np.ndarray], edges: np.ndarray, lo: int, hi: int) -> np.ndarray:
-    """Samples ``lo..hi`` of ``parts`` as one array: a view when they lie in one part."""
+    """Samples ``lo..hi`` of ``parts`` as one array: a view when they lie in one part, or one
+    after the other in one array (a checked channel's: :class:`pipeline.quality.QualityCheck`)."""
     pieces = _views(parts, edges, lo, hi)
-    return pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
+    if len(pieces) == 1:
+        return pieces[0]
+    joined = _adjacent(pieces)
+    return np.concatenate(pieces) if joined is None else joined
+
+
+def _adjacent(pieces: list[np.ndarray]) -> np.ndarray | None:
+    """One view of the array that holds ``pieces`` one right after the other (None: they do not)."""
+    base = pieces[0].base
+    if not isinstance(base, np.ndarray) or base.ndim != 1 or not base.flags.c_contiguous:
+        return None
+    at = pieces[0].__array_interface__["data"][0]
+    first = (at - base.__array_interface__["data"][0]) // base.itemsize
+    for p in pieces:
+        if (p.base is not base or p.dtype != base.dtype or not p.flags.c_contiguous
+                or p.__array_interface__["data"][0] != at):
+            return None
+        at += p.nbytes
+    return base[first:first + sum(len(p) for p in pieces)]
 
 
 __all__ = ["ChannelState", "MAX_RATE_HZ", "MAX_T0_SKEW_NS", "MIN_RATE_HZ", "Rechunker", "message_problem"]

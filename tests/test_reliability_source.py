@@ -301,3 +301,22 @@ def test_a_replay_reads_a_summary_less_recording_once(tmp_path, threads):
     read = read_bytes() - before
     assert stats.recording_s == pytest.approx(1.0) and stats.problems["unfinished"] == 1
     assert path.stat().st_size <= read < 1.05 * path.stat().st_size
+
+
+@pytest.mark.parametrize("buffer_s", [None, 4.0])
+def test_checked_chunks_spanning_messages_are_views_with_the_same_samples(rec, monkeypatch, buffer_s):
+    """A checked channel's samples are converted one push after the other into the check's
+    buffer, so a processing chunk spanning several messages is a view of it, not a copy; a
+    chunk across two buffers (``BUFFER_S``, ``MIN_BUFFER``) is joined; the samples are the
+    same either way."""
+    import pipeline.quality as quality
+    if buffer_s is not None:
+        monkeypatch.setattr(quality, "BUFFER_S", buffer_s)
+        monkeypatch.setattr(quality, "MIN_BUFFER", 1)
+    d, x, data = rec
+    src, got = read(d / "ok.mcap", chunk_ms=1700, quality=True)   # 3-4 messages of 0.5 s each
+    for topic in ("/a", "/b"):
+        cs = got[topic]
+        assert np.array_equal(samples(cs), x.astype(cs[0].samples.dtype))
+        views = [not c.samples.flags.owndata for c in cs]
+        assert all(views) if buffer_s is None else 0 < sum(views) < len(cs)
