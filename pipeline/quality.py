@@ -22,6 +22,7 @@ codes become float64 (exact up to 2^53). See docs/reliability.md for what the ch
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +57,8 @@ NONFINITE, FLAT, CLIPPED = 1, 2, 3
 BUFFER_S = 1.0
 #: ... and of at least this many samples
 MIN_BUFFER = 1 << 16
+#: buffers kept for reuse once no chunk views them (chunks queued ahead of the chains view a few)
+SPARE_BUFFERS = 4
 
 #: the checks' settings for one channel
 QUALITY_SETTINGS = np.dtype([
@@ -186,6 +189,7 @@ class QualityCheck:
         # last run, held back until it ends or is long enough; its first sample is `held_start`
         self._room = max(MIN_BUFFER, math.ceil(BUFFER_S * rate_hz))
         self._buf = np.empty(0, self.dtype)
+        self._spares: list[np.ndarray] = []     # the buffers before, reused once nothing views them
         self._lo = self._hi = 0
         self.held_start = 0
         self.settings = settings_record(QUALITY_SETTINGS, integer=self.integer, flat_len=self.flat_len,
@@ -198,15 +202,25 @@ class QualityCheck:
         h = self._hi - self._lo
         if not h:
             self.held_start = start
-        if self._hi + len(x) > len(self._buf):   # a new buffer, the held samples first
-            new = np.empty(max(self._room, h + len(x)), self.dtype)
+        if self._hi + len(x) > len(self._buf):   # another buffer, the held samples first
+            new = self._another(h + len(x))
             new[:h] = self._buf[self._lo:self._hi]
+            self._spares = [self._buf, *self._spares][:SPARE_BUFFERS]
             self._buf, self._lo, self._hi = new, 0, h
         buf = self._buf[self._lo:self._hi + len(x)]
         buf[h:] = x                               # converted as it is copied
         self._hi += len(x)
         finite = len(buf) if x.dtype.kind in "iu" else h   # (integer codes are)
         return self._run(buf, False, finite)
+
+    def _another(self, n: int) -> np.ndarray:
+        """A buffer of at least ``n`` samples: a spare one that no chunk views any more (its only
+        references: the list's, and the call's), else a new one (fresh memory costs a page
+        fault per 4 KiB)."""
+        for k in range(len(self._spares)):
+            if len(self._spares[k]) >= n and sys.getrefcount(self._spares[k]) == 2:
+                return self._spares.pop(k)
+        return np.empty(max(self._room, n), self.dtype)
 
     def flush(self) -> tuple[int, np.ndarray]:
         """Release what is held back (a gap or the end closes the last run)."""

@@ -307,8 +307,8 @@ def test_a_replay_reads_a_summary_less_recording_once(tmp_path, threads):
 def test_checked_chunks_spanning_messages_are_views_with_the_same_samples(rec, monkeypatch, buffer_s):
     """A checked channel's samples are converted one push after the other into the check's
     buffer, so a processing chunk spanning several messages is a view of it, not a copy; a
-    chunk across two buffers (``BUFFER_S``, ``MIN_BUFFER``) is joined; the samples are the
-    same either way."""
+    chunk across two buffers (``BUFFER_S``, ``MIN_BUFFER``) is joined; a buffer is reused only
+    once no chunk views it; the samples are the same either way."""
     import pipeline.quality as quality
     if buffer_s is not None:
         monkeypatch.setattr(quality, "BUFFER_S", buffer_s)
@@ -320,3 +320,9 @@ def test_checked_chunks_spanning_messages_are_views_with_the_same_samples(rec, m
         assert np.array_equal(samples(cs), x.astype(cs[0].samples.dtype))
         views = [not c.samples.flags.owndata for c in cs]
         assert all(views) if buffer_s is None else 0 < sum(views) < len(cs)
+    # chunks let go at once: their buffers are reused (those still viewed above were not)
+    copied = {}
+    for c in McapSource(d / "ok.mcap", chunk_ms=1700, quality=True):
+        copied.setdefault(c.signal, []).append(c.samples.copy())
+    for topic in ("/a", "/b"):
+        assert np.array_equal(np.concatenate(copied[topic]), samples(got[topic]))
