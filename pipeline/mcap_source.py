@@ -1,8 +1,9 @@
 """MCAP source: a bench recording read as a stream of chunks, in time order, never whole.
 
-:class:`McapSource` reads a finished file's summary (channels, time span, attachments; a linear
-scan when the writer died before writing one) and then its messages in time order, through the
-damage-tolerant reader of :mod:`pipeline.mcap_scan`. :class:`pipeline.rechunk.Rechunker` places
+:class:`McapSource` reads a finished file's summary (channels, time span, attachments; when the
+writer died before writing one, a linear scan read only as far as asked, which the first
+iteration takes over: :class:`pipeline.mcap_summary.Head`) and then its messages in time order,
+through the damage-tolerant reader of :mod:`pipeline.mcap_scan`. :class:`pipeline.rechunk.Rechunker` places
 each message on the global sample grid, whose index 0 is the recording origin (the earliest
 message time), and cuts the processing chunks. :class:`RecordingReader` is what a source tells
 about its recording, shared with :class:`pipeline.follow.FollowSource`.

@@ -118,6 +118,7 @@ class Head:
         kept, self.kept, self.taken = self.kept, None, True
         if kept is not None:
             return self.scan, self._replayed(kept, report)
+        self._f.close()
         scan = McapScan(open_recording(self.path), report=report, log=self._keep)
         return scan, self._learned(scan, scan.linear())
 
