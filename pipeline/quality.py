@@ -22,6 +22,7 @@ codes become float64 (exact up to 2^53). See docs/reliability.md for what the ch
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,6 +52,13 @@ class QualityConfig:
 
 
 NONFINITE, FLAT, CLIPPED = 1, 2, 3
+#: a checked channel's samples are converted into buffers of about this many seconds, one push
+#: after the other, so that processing chunks spanning several messages are views, not copies
+BUFFER_S = 1.0
+#: ... and of at least this many samples
+MIN_BUFFER = 1 << 16
+#: buffers kept for reuse once no chunk views them (chunks queued ahead of the chains view a few)
+SPARE_BUFFERS = 4
 
 #: the checks' settings for one channel
 QUALITY_SETTINGS = np.dtype([
@@ -68,16 +76,17 @@ QUALITY_STATE = np.dtype([
 
 
 @njit(cache=True, nogil=True)
-def quality_kernel(buf, n_held, final, cfg, st, flags):
+def quality_kernel(buf, n_finite, final, cfg, st, flags):
     """Flag the untrusted samples of one channel's stream, one pass over ``buf``.
 
     Parameters
     ----------
     buf : ndarray of float
-        The samples held back by the last pass (``n_held`` of them), then the new ones. NaN and
-        ±Inf become NaN in place.
-    n_held : int
-        How many samples at the start of ``buf`` were checked for non-finite values already.
+        The samples held back by the last pass, then the new ones. NaN and ±Inf become NaN in
+        place.
+    n_finite : int
+        How many samples at the start of ``buf`` are known finite (checked by the last pass, or
+        all of them when the new ones are integer codes).
     final : bool
         A gap or the end of the stream follows: release every sample (no run is held back).
     cfg : record of :data:`QUALITY_SETTINGS`
@@ -95,7 +104,7 @@ def quality_kernel(buf, n_held, final, cfg, st, flags):
         still shorter than ``cfg.flat_len`` (all of them if ``final``).
     """
     n = len(buf)
-    for k in range(n_held, n):
+    for k in range(n_finite, n):
         if not np.isfinite(buf[k]):
             buf[k] = np.nan
             flags[k] = NONFINITE
@@ -143,10 +152,10 @@ def quality_kernel(buf, n_held, final, cfg, st, flags):
 
 
 @njit(cache=True, nogil=True)
-def _quality_of(buf, n_held, final, cfg, st, flags):
+def _quality_of(buf, n_finite, final, cfg, st, flags):
     # QualityCheck calls the kernel through this, with its records' one-element arrays: numba
     # takes an array argument in about half the time of a record (one call per message)
-    return quality_kernel(buf, n_held, final, cfg[0], st[0], flags)
+    return quality_kernel(buf, n_finite, final, cfg[0], st[0], flags)
 
 
 class QualityCheck:
@@ -176,7 +185,12 @@ class QualityCheck:
         self.dtype = np.dtype(np.float64) if self.integer else np.dtype(dtype)
         self.flat_len = max(config.flat_min_samples, math.ceil(config.flat_s * rate_hz))
         self.merge = max(1, round(config.merge_s * rate_hz))
-        self.held = np.empty(0, self.dtype)   # the last run, until it ends or is long enough
+        # the samples converted so far lie one after the other in `_buf`; `_buf[_lo:_hi]` is the
+        # last run, held back until it ends or is long enough; its first sample is `held_start`
+        self._room = max(MIN_BUFFER, math.ceil(BUFFER_S * rate_hz))
+        self._buf = np.empty(0, self.dtype)
+        self._spares: list[np.ndarray] = []     # the buffers before, reused once nothing views them
+        self._lo = self._hi = 0
         self.held_start = 0
         self.settings = settings_record(QUALITY_SETTINGS, integer=self.integer, flat_len=self.flat_len,
                                         clip_run=config.clip_run)
@@ -185,24 +199,42 @@ class QualityCheck:
 
     def push(self, start: int, x: np.ndarray) -> tuple[int, np.ndarray]:
         """Check ``x`` (first sample at ``start``); return the samples released ``(start, array)``."""
-        if not len(self.held):
+        h = self._hi - self._lo
+        if not h:
             self.held_start = start
-        buf = np.concatenate([self.held, x.astype(self.dtype)]) if len(self.held) \
-            else np.array(x, dtype=self.dtype)
-        return self._run(buf, final=False)
+        if self._hi + len(x) > len(self._buf):   # another buffer, the held samples first
+            new = self._another(h + len(x))
+            new[:h] = self._buf[self._lo:self._hi]
+            self._spares = [self._buf, *self._spares][:SPARE_BUFFERS]
+            self._buf, self._lo, self._hi = new, 0, h
+        buf = self._buf[self._lo:self._hi + len(x)]
+        buf[h:] = x                               # converted as it is copied
+        self._hi += len(x)
+        finite = len(buf) if x.dtype.kind in "iu" else h   # (integer codes are)
+        return self._run(buf, False, finite)
+
+    def _another(self, n: int) -> np.ndarray:
+        """A buffer of at least ``n`` samples: a spare one that no chunk views any more (its only
+        references: the list's, and the call's), else a new one (fresh memory costs a page
+        fault per 4 KiB)."""
+        for k in range(len(self._spares)):
+            if len(self._spares[k]) >= n and sys.getrefcount(self._spares[k]) == 2:
+                return self._spares.pop(k)
+        return np.empty(max(self._room, n), self.dtype)
 
     def flush(self) -> tuple[int, np.ndarray]:
         """Release what is held back (a gap or the end closes the last run)."""
-        out = self._run(self.held, final=True)
+        out = self._run(self._buf[self._lo:self._hi], True, self._hi - self._lo)
         self.state["run_value"], self.state["run_length"] = np.nan, 0
         self.coalescer.flush(self.topic)
         return out
 
-    def _run(self, buf: np.ndarray, final: bool) -> tuple[int, np.ndarray]:
+    def _run(self, buf: np.ndarray, final: bool, finite: int) -> tuple[int, np.ndarray]:
+        """Check ``buf`` (its first ``finite`` samples known finite); release what may be."""
         base = self.held_start
         flags = np.zeros(len(buf), np.int8)
-        n = _quality_of(buf, len(self.held), final, self._cfg, self._st, flags)
-        self.held = buf[n:].copy()
+        n = _quality_of(buf, finite, final, self._cfg, self._st, flags)
+        self._lo += n
         self.held_start = base + n
         out, flags = buf[:n], flags[:n]
         if flags.any():
