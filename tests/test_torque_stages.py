@@ -21,7 +21,7 @@ from stages.torque.phase import PhaseDifference
 from stages.torque.separate import Separate
 from stages.torque.settings import PhaseSettings, SeparateSettings, StiffnessSettings, TrackerSettings
 from stages.torque.stiffness import INPUTS, ROUTES, StiffnessTracker
-from stages.torque.tooth_iq import tooth_phase
+from stages.torque.tooth_iq import segment_sums, window_phase
 from stages.torque.tracker import FrequencyTracker
 from stages.torque.twist import TwistSmoother
 
@@ -116,14 +116,23 @@ def _readings(rng, n, f=140.0, gap=None):
     return out
 
 
+def _window_phase(ring, t_a, t_b, t_c, newest):
+    """The phase of the two-tooth window [t_a, t_c] centred on t_b, as the phase stage forms it."""
+    rise_g, _, rise_t, _ = segment_sums(ring, t_a, t_b, newest)
+    _, fall_g, _, fall_t = segment_sums(ring, t_b, t_c, newest)
+    return window_phase(rise_g + fall_g, rise_t + fall_t)
+
+
 def test_tooth_phase_from_every_sample_is_the_carriers_phase_difference():
     """Two carriers with a second harmonic, 7-20 samples per tooth, a known phase difference:
-    the demodulation over one gearbox tooth (its ends found by straight lines between samples)
-    reads it to a few mrad at 7 samples per tooth (the straight lines through the samples miss
-    the sine's curvature), 1 mrad at 13 and 0.1 mrad at 20, whatever the tooth's sub-sample
-    position; with noise it scatters less than half as much as the zero crossings' reading."""
+    the two-tooth Hann window centred on a gearbox tooth (its crossings found by straight lines
+    between samples) reads it within 2 mrad at 7 samples per tooth, 1 mrad at 9.4, 0.4 mrad at
+    13 and 0.05 mrad at 20, whatever the tooth's sub-sample position (worst of 300 positions:
+    1.4, 0.7, 0.25, 0.03 mrad; the one-tooth window of the straight lines through the samples
+    needed 5, 1 and 0.1 mrad at 7, 13 and 20); with noise it scatters less than half as much
+    as the zero crossings' reading."""
     rng = np.random.default_rng(0)
-    for spt, tol in ((7.3, 5e-3), (12.6, 1e-3), (19.9, 1e-4)):
+    for spt, tol in ((7.3, 2e-3), (9.4, 1e-3), (12.6, 4e-4), (19.9, 5e-5)):
         for psi in (-2.5, 0.3, 1.7):
             i = np.arange(400.0)
             ph = 2 * np.pi * (i + rng.uniform()) / spt
@@ -132,7 +141,8 @@ def test_tooth_phase_from_every_sample_is_the_carriers_phase_difference():
             ring[:400, 0], ring[:400, 1] = x(ph), 1.1 * x(ph + psi)
             t_a = _upward(ring[:, 0], 100)
             t_b = _upward(ring[:, 0], int(t_a) + 2)
-            d = tooth_phase(ring, t_a, t_b, 399)
+            t_c = _upward(ring[:, 0], int(t_b) + 2)
+            d = _window_phase(ring, t_a, t_b, t_c, 399)
             assert abs(math.remainder(d - psi, 2 * math.pi)) < tol, (spt, psi, d)
     spt, n_teeth = 12.6, 300
     i = np.arange(int(spt * (n_teeth + 2)))
@@ -143,12 +153,15 @@ def test_tooth_phase_from_every_sample_is_the_carriers_phase_difference():
     ring[:len(i)] = noisy
     iq, cross = [], []
     t_a = _upward(noisy[:, 0], 20)
+    t_b = _upward(noisy[:, 0], int(t_a) + 2)
     for _ in range(n_teeth - 10):
-        t_b = _upward(noisy[:, 0], int(t_a) + 2)
-        iq.append(tooth_phase(ring, t_a, t_b, len(i) - 1))
-        cross.append(2 * np.pi * (_upward(noisy[:, 1], int(t_a) - 8) - t_a) / spt)
-        t_a = t_b
+        t_c = _upward(noisy[:, 0], int(t_b) + 2)
+        iq.append(_window_phase(ring, t_a, t_b, t_c, len(i) - 1))
+        cross.append(2 * np.pi * (_upward(noisy[:, 1], int(t_b) - 8) - t_b) / spt)
+        t_a, t_b = t_b, t_c
     assert np.std(iq) < 0.5 * np.std(np.mod(np.array(cross) + 0.4 + np.pi, 2 * np.pi)), (np.std(iq), np.std(cross))
+    # the ring no longer holding the segment: unknown
+    assert np.isnan(segment_sums(ring, 10.0, 22.6, len(ring) + 30)[0])
 
 
 def _upward(x, start):

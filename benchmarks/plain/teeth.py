@@ -11,27 +11,22 @@ from scipy import signal
 from stages.torque.teeth import PATTERN_MIN_REVOLUTIONS
 
 
-def window_phases(x1, x2, t_a, t_b):
-    """arg(z_turbine·z_gearbox*) over each window [t_a, t_b] of the carriers' straight lines
-    (``tooth_iq.tooth_phase``, every window at once)."""
-    i0, i1 = np.floor(t_a).astype(np.int64), np.ceil(t_b).astype(np.int64)
-    pieces = i1 - i0
-    win = np.repeat(np.arange(len(t_a)), pieces)
-    k = i0[win] + np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)
-    w = 2 * np.pi / (t_b - t_a)
-    u0 = np.maximum(k, t_a[win]) - t_a[win]
-    u1 = np.minimum(k + 1, t_b[win]) - t_a[win]
-    last = np.r_[np.diff(win) != 0, True]
-    e1 = np.where(last, 1.0 + 0j, np.exp(-1j * w[win] * u1))   # one whole period: back to 1
-    d = e1 - np.exp(-1j * w[win] * u0)
-    starts = np.cumsum(pieces) - pieces
-    z = []
-    for x in (x1, x2):
-        s = np.add.reduceat((x[k + 1] - x[k]) * d, starts)
-        xa = x[i0] + (t_a - i0) * (x[i0 + 1] - x[i0])
-        xb = x[i1 - 1] + (t_b - (i1 - 1)) * (x[i1] - x[i1 - 1])
-        z.append(1j * (xb - xa) / w + s / w ** 2)
-    return np.angle(z[1] * np.conj(z[0]))
+def window_phases(x1, x2, t_a, t_b, t_c):
+    """arg(z_turbine·z_gearbox*) of each two-tooth Hann window centred on the crossing t_b
+    (``tooth_iq``, every window at once): sin²(πu/2) on the samples t_a < k ≤ t_b, cos²(πu/2)
+    on t_b < k ≤ t_c, each against e^{−j2πu} of its own segment."""
+    z1 = z2 = 0.0
+    for lo, hi, rising in ((t_a, t_b, True), (t_b, t_c, False)):
+        i0 = np.floor(lo).astype(np.int64) + 1
+        n = np.floor(hi).astype(np.int64) - i0 + 1
+        starts = np.cumsum(n) - n
+        win = np.repeat(np.arange(len(lo)), n)
+        k = i0[win] + np.arange(n.sum()) - starts[win]
+        u = (k - lo[win]) / (hi - lo)[win]
+        e = (np.sin if rising else np.cos)(0.5 * np.pi * u) ** 2 * np.exp(-2j * np.pi * u)
+        z1 = z1 + np.add.reduceat(x1[k] * e, starts)
+        z2 = z2 + np.add.reduceat(x2[k] * e, starts)
+    return np.angle(z2 * np.conj(z1))
 
 
 def pattern_corrected(fine, n, weight_min):

@@ -128,22 +128,23 @@ def phase_difference(x1, x2, start, *, teeth, psi0, period, fs, amp_window, amp_
     o_twist[~(o_speed >= speed_min) | (np.abs(o_psi - psi0) > math.pi)] = np.nan
     if grid is None:
         return o_psi, o_speed, o_twist
-    # each window between consecutive teeth of an acquisition (from the second on, as the stage)
+    # each two-tooth window of an acquisition, centred on its second tooth on (as the stage)
     x1f, x2f = np.nan_to_num(x1), np.nan_to_num(x2)
     tau, value = [np.array([float(start)])], [np.array([np.nan])]   # no tooth before the start
     last_twist = np.full(len(psi), np.nan)   # the causal twist after each tooth
     for a, b in segments(new):
-        if b - a < 2:
+        if b - a < 3:
             continue
-        ja, jb = np.arange(a, b - 1), np.arange(a + 1, b)   # window w between teeth ja and jb
-        d = window_phases(x1f, x2f, t1[ja], t1[jb])
-        coarse = 0.5 * (psi[ja] + psi[jb])
+        # window w centred on tooth jm, from tooth ja to tooth jc (known at jc)
+        ja, jm, jc = np.arange(a, b - 2), np.arange(a + 1, b - 1), np.arange(a + 2, b)
+        d = window_phases(x1f, x2f, t1[ja], t1[jm], t1[jc])
+        coarse = psi[jm]
         fine = d + 2 * np.pi * np.round((coarse - d) / (2 * np.pi))
         psi_fix = pattern_corrected(fine, teeth, grid.pattern_weight)
-        ok = full[jb] & (speed[jb] >= speed_min) & (np.abs(psi_rev[jb] - psi0) <= math.pi)
-        tau.append(start + 0.5 * (t1[ja] + t1[jb]))
-        value.append(np.where(ok, (psi_fix + 2 * np.pi * wraps[jb] - psi0) / teeth, np.nan))
-        last_twist[jb] = np.where(ok, np.where(np.isfinite(value[-1]), value[-1], (psi_rev[jb] - psi0) / teeth), np.nan)
+        ok = full[jc] & (speed[jc] >= speed_min) & (np.abs(psi_rev[jc] - psi0) <= math.pi)
+        tau.append(start + t1[jm])
+        value.append(np.where(ok, (psi_fix + 2 * np.pi * wraps[jc] - psi0) / teeth, np.nan))
+        last_twist[jc] = np.where(ok, np.where(np.isfinite(value[-1]), value[-1], (psi_rev[jc] - psi0) / teeth), np.nan)
     tau, value = np.concatenate(tau), np.concatenate(value)
     gi = np.arange(-(-start // grid.grid), -(-(start + len(x1) - grid.grid_delay) // grid.grid))
     v, rate = tooth_grid(tau, value, gi * grid.grid, fs / grid.grid, grid.rate_sos, grid.rate_settle)

@@ -62,6 +62,7 @@ PHASE_STATE = np.dtype((np.record, [
     ("pending_j", np.int64, (PENDING,)),     # their tooth indices
     ("ring_n", np.int64),                # teeth in the revolution ring
     ("psi_slot", np.int64),              # ring_n mod n: the slot of the next tooth's ψ
+    ("psi_sum", np.float64),             # ψ_j summed over the ring (the last n teeth), rad
     ("time_slot", np.int64),             # ring_n mod (n+1): the slot of its gearbox crossing time
     ("turbine_slot", np.int64),          # count_turbine mod (n+1): of the next turbine crossing time
     ("acquired", np.int64),              # 1 once a whole revolution is in
@@ -77,6 +78,8 @@ PHASE_STATE = np.dtype((np.record, [
     ("last_t1", np.float64),             # the last gearbox tooth's crossing, sample index
     ("prev_t1", np.float64),             # the one before
     ("twist_teeth", np.float64),         # the last tooth's twist, pattern removed, rad (NaN: none)
+    ("rise_gearbox", np.complex128),     # the last segment's rising window half, gearbox (tooth_iq.py)
+    ("rise_turbine", np.complex128),     # and turbine
     ("teeth", TEETH_STATE),              # the per-tooth twist's grid (teeth.py)
     ("grid_from", np.int64),             # input index of the last restart: the grid starts there
 ]))

@@ -1,7 +1,7 @@
 """The phase stage's steps at each crossing: a gearbox tooth waits for its turbine bracket, a
 bracketed tooth gives ψ_j (the revolution ring, its mean, the speed, the acquisition), and the
-tooth window it ends gives the fine ψ from every sample and the tooth-resolved twist
-(``phase.py`` holds the records, the kernel and the stage).
+two-tooth window it ends (centred on the tooth before) gives the fine ψ from every sample and
+the tooth-resolved twist (``phase.py`` holds the records, the kernel and the stage).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from numba import njit
 
 from . import flags as F
 from .teeth import add_window, clear_pattern, corrected, push, wrap
-from .tooth_iq import tooth_phase
+from .tooth_iq import segment_sums, window_phase
 from .tooth_tables import align
 
 PENDING = 8            # gearbox crossings waiting for the turbine crossing after them; more:
@@ -73,7 +73,7 @@ def _tooth(st, cfg, rings, tables, psi_raw, t1, frac):
     Parameters
     ----------
     st : PHASE_STATE record
-        Updates ``last_psi``, ``ring_n``, ``psi_slot``, ``time_slot``; once a revolution is in
+        Updates ``last_psi``, ``ring_n``, ``psi_slot``, ``psi_sum``, ``time_slot``; once a revolution is in
         ``acquired``, ``wraps``, ``held_flags`` (at the acquisition), ``psi_rev``, ``speed``; with
         tables ``align_*`` and ``psi_tooth``; ``prev_*``/``last_*`` of the window it ends. A slip
         starts a new acquisition instead.
@@ -97,18 +97,22 @@ def _tooth(st, cfg, rings, tables, psi_raw, t1, frac):
         return
     if n_ring == 0:
         clear_pattern(st.teeth, rings)
+        st.psi_sum = 0.0
     st.prev_psi, st.prev_t1 = st.last_psi, st.last_t1
     st.last_psi, st.last_t1 = psi_raw, t1
-    rings[st.psi_slot].psi = psi_raw
+    slot = st.psi_slot
+    st.psi_sum += psi_raw - (rings[slot].psi if n_ring >= teeth else 0.0)   # tooth j − n leaves
+    rings[slot].psi = psi_raw
     rings[st.time_slot].t_gearbox = t1
     n_ring += 1
     st.ring_n = n_ring
-    st.psi_slot, st.time_slot = wrap(st.psi_slot + 1, teeth), wrap(st.time_slot + 1, teeth + 1)
+    st.psi_slot, st.time_slot = wrap(slot + 1, teeth), wrap(st.time_slot + 1, teeth + 1)
     if n_ring >= teeth + 1:
-        mean = 0.0
-        for q in range(teeth):
-            mean += rings[q].psi
-        mean /= teeth
+        if slot == teeth - 1:   # once a revolution the running sum afresh (no drift of rounding)
+            st.psi_sum = 0.0
+            for q in range(teeth):
+                st.psi_sum += rings[q].psi
+        mean = st.psi_sum / teeth
         if st.acquired == 0:
             st.wraps = int(np.round((cfg.psi0 - mean) / (2.0 * math.pi)))
             st.acquired = 1
@@ -137,17 +141,17 @@ def _twist_ok(st, cfg):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _window(st, cfg, rings, samples, newest):
-    """The gearbox tooth window the last tooth ends: its fine ψ from every sample
-    (``tooth_iq.py``, made continuous with the crossings' ψ), the pattern learnt over the
-    revolutions (``teeth.py``), and its twist with the pattern removed pushed to the grid (NaN
-    while flagged or until the pattern is learnt; the last tooth's twist ``twist_teeth`` is the
-    revolution mean's until then).
+    """The segment the last tooth ends completes the two-tooth window centred on the tooth
+    before: its fine ψ from every sample (``tooth_iq.py``, made continuous with that tooth's
+    crossings' ψ), the pattern learnt over the revolutions (``teeth.py``), and its twist with
+    the pattern removed pushed to the grid (NaN while flagged or until the pattern is learnt;
+    the last tooth's twist ``twist_teeth`` is the revolution mean's until then).
 
     Parameters
     ----------
     st : PHASE_STATE record
-        Reads ``prev_*``, ``last_*``, ``ring_n``, the slots, ``wraps``; updates ``twist_teeth``,
-        ``teeth``.
+        Reads ``prev_*``, ``last_*``, ``ring_n``, the slots, ``wraps``; updates ``rise_*``,
+        ``twist_teeth``, ``teeth``.
     cfg : PHASE_SETTINGS record
     rings : TOOTH_RINGS array
         Updates ``fine``, ``pattern``, ``pattern_n``.
@@ -156,13 +160,17 @@ def _window(st, cfg, rings, samples, newest):
     newest : int
         Global index of the newest sample.
     """
-    teeth, w = cfg.teeth, st.ring_n - 2
+    if st.ring_n < 2:   # no segment yet in this acquisition
+        return
+    rise_g, fall_g, rise_t, fall_t = segment_sums(samples, st.prev_t1, st.last_t1, newest)
+    d = window_phase(st.rise_gearbox + fall_g, st.rise_turbine + fall_t)
+    st.rise_gearbox, st.rise_turbine = rise_g, rise_t
+    teeth, w = cfg.teeth, st.ring_n - 3
     if w < 0:
         return
-    coarse = 0.5 * (st.prev_psi + st.last_psi)
-    d = tooth_phase(samples, st.prev_t1, st.last_t1, newest)
+    coarse = st.prev_psi   # the crossings' ψ of the window's centre
     fine = coarse if d != d else d + 2.0 * math.pi * np.round((coarse - d) / (2.0 * math.pi))
-    w_n, w_m = wrap(st.psi_slot - 2, teeth), wrap(st.time_slot - 2, teeth + 1)  # w mod n, mod n+1
+    w_n, w_m = wrap(st.psi_slot - 3, teeth), wrap(st.time_slot - 3, teeth + 1)  # w mod n, mod n+1
     add_window(st.teeth, rings, w, w_n, w_m, fine, teeth, cfg.pattern_weight)
     value = np.nan  # the grid's twist: none until the pattern is learnt
     st.twist_teeth = np.nan
@@ -170,7 +178,7 @@ def _window(st, cfg, rings, samples, newest):
         psi = corrected(st.teeth, rings, w_n, fine, teeth)
         value = (psi + 2.0 * math.pi * st.wraps - cfg.psi0) / teeth
         st.twist_teeth = value if value == value else (st.psi_rev - cfg.psi0) / teeth  # the revolution's until then
-    push(st.teeth, 0.5 * (st.prev_t1 + st.last_t1), value)
+    push(st.teeth, st.prev_t1, value)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

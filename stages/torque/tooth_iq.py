@@ -1,14 +1,21 @@
-"""The phase difference of the two carriers over one gearbox tooth, from every sample of it.
+"""The phase difference of the two carriers at each gearbox tooth, from every sample of the two
+teeth around it.
 
-Between two upward crossings t_a, t_b of the gearbox carrier the reference phase runs linearly,
-φ(t) = 2π·(t − t_a)/(t_b − t_a). Each carrier, taken as the straight lines through its samples,
-is demodulated against it over exactly that period, z = ∫ x(t)·e^{−jφ(t)} dt (in closed form on
-each piece); over one whole period the carrier's harmonics and its image at −2φ integrate to
-about nothing, and arg(z_turbine·z_gearbox*) is the phase difference of the two carriers averaged
-over the tooth (seed 000, eq. 16). Both carriers are projected on the same reference, so the
-reference's own error (the crossings' noise) cancels: ψ of a tooth comes from all its samples,
-with about a third of the crossings' noise at 12-15 samples per tooth. The samples are kept in
-a ring (:func:`store`) until the tooth's second crossing is known.
+Between two upward crossings t_a, t_b of the gearbox carrier (one tooth's segment) the reference
+phase runs linearly, φ = 2π·u with u = (t − t_a)/(t_b − t_a). Each carrier's samples are
+demodulated against it under a Hann window two teeth long centred on a gearbox crossing: its
+rising half sin²(πu/2) on the segment before the crossing, its falling half cos²(πu/2) on the
+one after, z = Σ_k x_k·w_k·e^{−jφ_k}, and arg(z_turbine·z_gearbox*) is the phase difference of
+the two carriers at the crossing (seed 000, eq. 16). Both carriers are projected on the same
+reference, so the reference's own error (the crossings' noise) cancels.
+
+The window's transform falls as 1/f³: the carrier's image at −f and its harmonics vanish, and
+the sampled sum's alias of the image (fs − 2f away) stays below 0.1 mrad from 9 samples a tooth
+on, where the straight lines through the samples of a one-tooth window missed the sine's
+curvature by about 1 mrad. The halves overlap by a tooth and add up to one, so every sample
+counts once; each segment's samples are summed once (:func:`segment_sums`) and give the falling
+half of one window and the rising half of the next. The samples are kept in a ring
+(:func:`store`) until the segment's second crossing is known.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ from numba import njit
 
 
 def ring_length(samples_per_tooth_at_min: float) -> int:
-    """A power of two holding four tooth periods at the least speed (the window, the wait for
+    """A power of two holding four tooth periods at the least speed (the segment, the wait for
     the turbine crossing after it, the detector's look-ahead)."""
     need = int(math.ceil(4.0 * samples_per_tooth_at_min)) + 8
     return 1 << max(4, (need - 1).bit_length())
@@ -36,14 +43,15 @@ def store(ring, i, a, b):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def tooth_phase(ring, t_a, t_b, newest):
-    """arg(z_turbine·z_gearbox*) over the window [t_a, t_b] (fractional sample indices), rad in
-    (−π, π]; NaN if the ring no longer holds the window.
+def segment_sums(ring, t_a, t_b, newest):
+    """The window halves of both carriers over the segment [t_a, t_b] (fractional sample
+    indices, two consecutive gearbox crossings): (rise gearbox, fall gearbox, rise turbine, fall
+    turbine), complex, each twice Σ x·w·e^{−jφ} over the samples t_a < k ≤ t_b; NaN if the ring
+    no longer holds them.
 
-    On the piece of sample interval [k, k+1] the line has slope β_k = x_{k+1} − x_k, and
-    ∫ (α + βt)·e^{−jwt} dt = e^{−jwt}·(β/w² + j·x(t)/w); summed over the pieces of one whole
-    period (e^{−jw·(t_b − t_a)} = 1) this is z = j·(x(t_b) − x(t_a))/w + Σ_k β_k·(E_k+1 − E_k)/w²,
-    E the reference e^{−jw·(t − t_a)} at the pieces' ends (a rotation per sample).
+    With S0 = Σ x·e^{−jφ} and S1 = Σ x·cos(πu)·e^{−jφ}, rise = S0 − S1 (2·sin²(πu/2) = 1 − cos πu)
+    and fall = S0 + S1; e^{−jφ} advances by a rotation per sample, cos(πu) by the Chebyshev
+    recurrence c₊ = 2·cos(π/L)·c − c₋ (L the segment's length in samples).
 
     Parameters
     ----------
@@ -55,38 +63,39 @@ def tooth_phase(ring, t_a, t_b, newest):
         Global index of the newest sample in the ring.
     """
     mask = ring.shape[0] - 1
-    i0, i1 = int(math.floor(t_a)), int(math.ceil(t_b))
-    if i1 > newest or newest - i0 >= mask or i1 - i0 < 2:
-        return np.nan
-    w = 2.0 * math.pi / (t_b - t_a)
-    # the rotation per sample e^{−jw} and E at the end of the first piece, e^{−jw·(i0 + 1 − t_a)}
-    # (i0 + 1 − t_a > 0): cos and sin of the phases cmath.exp would see, the same bits
-    c, s = math.cos(-w), math.sin(-w)
-    er, ei = math.cos(-w * (i0 + 1 - t_a)), math.sin(-w * (i0 + 1 - t_a))
-    pr, pi_ = 1.0, 0.0                         # E at the start of the piece
-    # Σ β_k·(E_k+1 − E_k) of each carrier in real arithmetic: a real β times the complex step
-    # is the complex product less its terms β·0, which add ±0 to sums that start at +0 (the
-    # same bits)
-    r1 = m1 = r2 = m2 = 0.0
-    a0, a1 = ring[i0 & mask, 0], ring[i0 & mask, 1]
-    for k in range(i0 + 1, i1 + 1):
-        b0, b1 = ring[k & mask, 0], ring[k & mask, 1]
-        dr, di = er - pr, ei - pi_
-        r1 += (b0 - a0) * dr
-        m1 += (b0 - a0) * di
-        r2 += (b1 - a1) * dr
-        m2 += (b1 - a1) * di
-        pr, pi_ = er, ei
-        # E·step, and at the window's end one whole period of the reference
-        er, ei = (er * c - ei * s, er * s + ei * c) if k + 1 < i1 else (1.0, 0.0)
-        a0, a1 = b0, b1
-    s1, s2 = complex(r1, m1), complex(r2, m2)
-    fa, fb = t_a - i0, t_b - (i1 - 1)   # the window's ends within their sample intervals
-    j0, j1, j2, j3 = i0 & mask, (i0 + 1) & mask, (i1 - 1) & mask, i1 & mask
-    x_a1 = ring[j0, 0] + fa * (ring[j1, 0] - ring[j0, 0])
-    x_b1 = ring[j2, 0] + fb * (ring[j3, 0] - ring[j2, 0])
-    x_a2 = ring[j0, 1] + fa * (ring[j1, 1] - ring[j0, 1])
-    x_b2 = ring[j2, 1] + fb * (ring[j3, 1] - ring[j2, 1])
-    z1 = 1j * (x_b1 - x_a1) / w + s1 / (w * w)
-    z2 = 1j * (x_b2 - x_a2) / w + s2 / (w * w)
-    return cmath.phase(z2 * z1.conjugate())
+    i0, i1 = int(math.floor(t_a)) + 1, int(math.floor(t_b))
+    if i1 > newest or newest - i0 >= mask or i1 < i0:
+        nan = complex(np.nan, np.nan)
+        return nan, nan, nan, nan
+    half = math.pi / (t_b - t_a)               # half the reference's phase per sample
+    ch, sh = math.cos(half), math.sin(half)
+    c, s = math.cos(half * (i0 - t_a)), math.sin(half * (i0 - t_a))   # cos(πu), sin(πu) at i0
+    # by the double angle: e^{−jφ} at i0 and its step; cos(πu) at i0 − 1
+    er, ei = 2.0 * c * c - 1.0, -2.0 * s * c
+    rr, ri = 2.0 * ch * ch - 1.0, -2.0 * sh * ch
+    c_prev = c * ch + s * sh
+    two_cos = 2.0 * ch
+    g0r = g0i = g1r = g1i = t0r = t0i = t1r = t1i = 0.0   # S0, S1 of gearbox and turbine
+    for k in range(i0, i1 + 1):
+        a, b = ring[k & mask, 0], ring[k & mask, 1]
+        pr, pi_ = a * er, a * ei
+        qr, qi = b * er, b * ei
+        g0r += pr
+        g0i += pi_
+        g1r += c * pr
+        g1i += c * pi_
+        t0r += qr
+        t0i += qi
+        t1r += c * qr
+        t1i += c * qi
+        er, ei = er * rr - ei * ri, er * ri + ei * rr
+        c, c_prev = two_cos * c - c_prev, c
+    return (complex(g0r - g1r, g0i - g1i), complex(g0r + g1r, g0i + g1i),
+            complex(t0r - t1r, t0i - t1i), complex(t0r + t1r, t0i + t1i))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def window_phase(gearbox, turbine):
+    """arg(z_turbine·z_gearbox*) of one window's sums (rise of the segment before the crossing
+    plus fall of the one after), rad in (−π, π]; NaN if either is unknown."""
+    return cmath.phase(turbine * gearbox.conjugate())
