@@ -7,6 +7,7 @@ result compared with the stage's output from the same replay.
 from __future__ import annotations
 
 import copy
+from types import SimpleNamespace
 from pathlib import Path
 
 import numpy as np
@@ -99,7 +100,11 @@ def test_stiffness_tracker_twist_and_torque(torque):
     smoother = stages["TwistSmoother"]
     from stages.torque.twist import MIN_WEIGHT
     st = P.common._set_up(smoother, seen)
-    y = P.stiffness.twist_smoother(P.common._joined(smoother, seen), st.taps, int(st.cfg[0].ratio), MIN_WEIGHT)
+    teeth, rate, vg, vt = (P.common._joined(smoother, seen, k) for k in range(4))
+    fuse = SimpleNamespace(**{k: st.fuse[0][k] for k in st.fuse.dtype.names})
+    assert fuse.fused and fuse.lag > 0   # the demo's EMF is fused
+    y = P.stiffness.twist_smoother(P.torque.fused_twist(teeth, rate, vt - vg, fuse), st.taps,
+                                   int(st.cfg[0].ratio), MIN_WEIGHT)
     ref = _cat(seen, "/torque/twist")
     assert np.array_equal(np.isnan(y[:len(ref)]), np.isnan(ref)) and np.isfinite(ref).mean() > 0.9
     assert np.nanmax(np.abs(y[:len(ref)] / ref - 1)) < 1e-9

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from scipy.signal import lfilter
+from scipy.signal import lfilter, sosfilt
 
 from pipeline import Chunk, run_stage
 from pipeline.graph import collect
@@ -18,7 +18,7 @@ from stages.torque.acquire import spectral_peak
 from stages.torque.chain import build
 from stages.torque.combine import StiffnessTorque
 from stages.torque.phase import PhaseDifference
-from stages.torque.separate import Separate
+from stages.torque.separate import VIBRATION_HP_ORDER, VIBRATION_LP_ORDER, Separate, band_sos
 from stages.torque.settings import PhaseSettings, SeparateSettings, StiffnessSettings, TrackerSettings
 from stages.torque.stiffness import INPUTS, ROUTES, StiffnessTracker
 from stages.torque.tooth_iq import segment_sums, window_phase
@@ -86,10 +86,12 @@ def test_each_stage_alone_is_chunk_invariant(short):
     u = np.sin(2 * np.pi * 150 * t) * (1 + 0.5 * np.sin(2 * np.pi * 3 * t)) + 0.1 * rng.standard_normal(len(t))
     u[3000:3004] = np.nan
     assert_chunk_invariant(lambda: [_tracker(80.0, 250.0, 135.0)], {"/v": Chunk("/v", 0, 10_000.0, u, "V")}, trials=2)
-    twist = 0.017 + 1e-4 * np.sin(2 * np.pi * 140 * t) + 1e-5 * rng.standard_normal(len(t))
-    twist[5000:5100] = np.nan
-    smoother = lambda: [TwistSmoother("/g", "/tw", cutoff_hz=250.0, output_rate_hz=1000.0)]
-    assert_chunk_invariant(smoother, {"/g": Chunk("/g", 0, 10_000.0, twist, "rad")}, trials=2)
+    truth, teeth, rate, u = _twist_routes(rng, len(t))
+    teeth[5000:5100] = rate[5000:5300] = np.nan
+    smoother = lambda: [TwistSmoother("/g", "/r", ("/vg", "/vt"), "/tw", cutoff_hz=180.0,
+                                      output_rate_hz=1000.0, search_hz=SMOOTH_SEARCH)]
+    inputs = {"/g": teeth, "/r": rate, "/vg": -0.25 * u, "/vt": 0.75 * u}
+    assert_chunk_invariant(smoother, {k: Chunk(k, 0, 10_000.0, v, "") for k, v in inputs.items()}, trials=2)
     n = 800
     cols = {"/tw": rng.normal(0.017, 1e-4, n), "/fl": rng.integers(0, 2, n).astype(np.int32) * 32,
             "/c": rng.normal(5e5, 1e3, n), "/lk": rng.integers(0, 2, n).astype(np.int32)}
@@ -98,6 +100,42 @@ def test_each_stage_alone_is_chunk_invariant(short):
     readings = _readings(rng, n)
     kf = lambda: [StiffnessTracker("/tr", StiffnessSettings(lag_s=0.3), k_j=0.1, reading_s=0.1)]
     assert_chunk_invariant(kf, {k: Chunk(k, 0, 1000.0, v, "") for k, v in readings.items()}, trials=2)
+
+
+SMOOTH_SEARCH = (60.0, 180.0)   # the smoother's search range: the vibration band 30-360 Hz
+
+
+def _twist_routes(rng, n, fs=10_000.0, emf=-4.0):
+    """A twist 0.017 rad with a 110 Hz oscillation of ~3 % whose amplitude swings, on a grid at
+    ``fs``: (truth, per-tooth twist with 0.3 % white noise, its rate through the vibration
+    band, the EMF difference ``emf``·(the truth's rate) through the same band)."""
+    t = np.arange(n) / fs
+    truth = 0.017 * (1 + 0.03 * np.sin(2 * np.pi * 110 * t) * (1 + 0.5 * np.sin(2 * np.pi * 2 * t)))
+    teeth = truth + 5e-5 * rng.standard_normal(n)
+    band = np.concatenate([band_sos(VIBRATION_LP_ORDER, 2 * SMOOTH_SEARCH[1], "lowpass", fs),
+                           band_sos(VIBRATION_HP_ORDER, 0.5 * SMOOTH_SEARCH[0], "highpass", fs)])
+    rate = sosfilt(band, np.diff(teeth, prepend=teeth[0]) * fs)
+    u = sosfilt(band, emf * np.diff(truth, prepend=truth[0]) * fs)
+    return truth, teeth, rate, u
+
+
+def test_twist_smoother_takes_the_oscillation_from_a_coherent_emf():
+    """The smoothed twist with the EMF's oscillation errs at most 0.6 times as much as the
+    teeth's alone (whose noise stays below the 5 Hz crossover only); with a vibration component
+    of noise alone (no EMF) the output is the teeth's smoothing, bit for bit."""
+    truth, teeth, rate, u = _twist_routes(np.random.default_rng(7), 20_000)
+
+    def smoothed(u):
+        st = TwistSmoother("/g", "/r", ("/vg", "/vt"), "/tw", cutoff_hz=180.0, output_rate_hz=1000.0,
+                           search_hz=SMOOTH_SEARCH)
+        ch = [[Chunk(k, 0, 10_000.0, v, "")] for k, v in (("/g", teeth), ("/r", rate), ("/vg", 0 * u), ("/vt", u))]
+        return np.concatenate([c.samples for c in run_stage(st, *ch)])
+
+    fused, alone = smoothed(u), smoothed(np.zeros_like(u))
+    noise = smoothed(1e-3 * np.random.default_rng(8).standard_normal(len(u)))
+    err = lambda y: np.median(np.abs(y[500:1900] / truth[::10][500:1900] - 1))   # noqa: E731
+    assert err(fused) < 0.6 * err(alone), (err(fused), err(alone))
+    assert np.array_equal(noise, alone)
 
 
 def _readings(rng, n, f=140.0, gap=None):

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import math
 
+from types import SimpleNamespace
+
 import numpy as np
 from scipy import signal
 
@@ -124,10 +126,15 @@ def twist_smoother(x, taps, ratio, min_weight):
 
 def twist(stage, seen):
     from stages.torque.twist import MIN_WEIGHT
-    x = _joined(stage, seen)
+
+    from .torque import fused_twist
+    teeth, rate, vg, vt = (_joined(stage, seen, k) for k in range(4))
     st = _set_up(stage, seen)
-    return len(x), best_time(lambda: twist_smoother(x, st.taps, int(st.cfg[0].ratio), MIN_WEIGHT),
-                             repeat=3, min_time=0.0)
+    fuse = SimpleNamespace(**{k: st.fuse[0][k] for k in st.fuse.dtype.names})
+
+    def run():
+        return twist_smoother(fused_twist(teeth, rate, vt - vg, fuse), st.taps, int(st.cfg[0].ratio), MIN_WEIGHT)
+    return len(teeth), best_time(run, repeat=3, min_time=0.0)
 
 
 # --- StiffnessTorque --------------------------------------------------------------------------

@@ -1,5 +1,6 @@
-"""Plain numpy/scipy references of the torque stages Separate and PhaseDifference (the tracker's
-is ``tracker.py``, the readings' ``stiffness.py``)."""
+"""Plain numpy/scipy references of the torque stages Separate and PhaseDifference and of the
+twist's fusion with the vibration EMF (the tracker's is ``tracker.py``, the readings' and the
+twist's low-pass ``stiffness.py``)."""
 
 from __future__ import annotations
 
@@ -165,3 +166,27 @@ def _phase_args(stage, seen):
 def phase(stage, seen):
     x1, x2, start, kw = _phase_args(stage, seen)
     return 2 * len(x1), best_time(lambda: phase_difference(x1, x2, start, **kw), repeat=3, min_time=0.0)
+
+
+# --- TwistSmoother's fusion -------------------------------------------------------------------
+
+def fused_twist(teeth, rate, u, fuse):
+    """The per-tooth twist with the EMF's oscillation (``twist.fuse_kernel``, all at once): the
+    decaying sums by lfilter, the gain, delay and coherence per sample, K by sosfilt, the
+    correction ``lag`` samples back; the last ``lag`` samples uncorrected."""
+    from stages.torque.twist import COHERENCE_FULL, COHERENCE_OFF
+
+    v = np.diff(u, prepend=np.nan) * fuse.rate_hz
+    ok = np.isfinite(rate) & np.isfinite(v)
+    uu, vv, rr = (np.where(ok, x, 0.0) for x in (u, v, rate))
+    decay = lambda x: signal.lfilter([1.0], [1.0, -fuse.forget], x)   # noqa: E731
+    s = [decay(p) for p in (uu * uu, uu * vv, vv * vv, uu * rr, vv * rr, rr * rr)]
+    det = s[0] * s[2] - s[1] * s[1]
+    use = bool(fuse.fused) & ok & (np.cumsum(ok) > fuse.warm) & (det > 0) & (s[5] > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a, b = (s[3] * s[2] - s[4] * s[1]) / det, (s[4] * s[0] - s[3] * s[1]) / det
+        weight = np.clip(((a * s[3] + b * s[4]) / s[5] - COHERENCE_OFF) / (COHERENCE_FULL - COHERENCE_OFF), 0, 1)
+        d = np.where(use, weight * (a * uu + b * vv - rr), 0.0)
+    y = signal.sosfilt(fuse.sos, d)
+    lag = int(fuse.lag)
+    return teeth + np.concatenate([y[lag:], np.zeros(lag)])

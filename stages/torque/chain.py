@@ -44,7 +44,9 @@ def build(torque_rig: TorqueRig) -> list[Stage]:
                                    reading_s=tracker.frequency_s, smooth=smooth, causal=causal))
     readings = [causal]
     if smooth:
-        stages.append(TwistSmoother("/torque/phase/teeth", "/torque/twist", output_rate_hz=out_rate,
+        stages.append(TwistSmoother("/torque/phase/teeth", "/torque/phase/vibration",
+                                    tuple(f"/torque/{name}/vibration" for name in SENSORS), "/torque/twist",
+                                    output_rate_hz=out_rate, search_hz=search,
                                     cutoff_hz=phase.twist_band_hz or tracker.f_max_hz))
         readings.append("/torque")
     for pre in readings:

@@ -1,7 +1,17 @@
-"""The replay reading of the twist: the per-tooth twist low-passed with zero phase.
+"""The replay reading of the twist: the per-tooth twist, its oscillation read off the additive
+vibration EMF where that carries it, low-passed with zero phase.
 
 The per-tooth twist on the vibration grid (``teeth.py``) holds the within-revolution twist and
-each tooth's noise. A symmetric (linear-phase) windowed-sinc low-pass of cut-off
+each tooth's noise, at the Cramér–Rao floor of the carriers' noise. Where the sensors also
+carry the additive vibration EMF (eq. 14, each ∝ its end's torsional velocity, x̃1 = −J_T·Σi²/J_B·x̃2,
+eq. 9), the difference u of the two vibration components is the twist rate times an unknown
+gain, through the band-pass B of the vibration component: the same band-pass the phase route
+puts on the twist's rate, r = B·dδα/dt. Over ``FUSE_MEMORY_S`` the gain α = Σu·r/Σu² (u carries
+little noise, so the regression is unbiased) and the coherence ρ = (Σu·r)²/(Σu²·Σr²) are read;
+the twist is δα + K·γ·(α·u − r) with K = HP_x/(B's high-pass·s), a 4th-order high-pass at
+FUSE_CROSSOVER_HZ over the band-pass's own: above the crossover the EMF's twist replaces the
+teeth's (their noise cancels), below it the teeth's stays; γ rises from 0 to 1 as ρ goes from
+COHERENCE_OFF to COHERENCE_FULL (no EMF: the teeth alone). A symmetric (linear-phase) windowed-sinc low-pass of cut-off
 ``twist_band_hz`` (the search range's top by default: the torsional line lies below it) keeps
 the oscillation undelayed once read ``half`` grid samples late, its declared ``delay``: the
 output at index k is emitted when grid sample k·R + half has arrived. Taps on unknown (NaN)
@@ -20,9 +30,41 @@ from pipeline import Chunk, Stage
 from pipeline.designs import design
 from pipeline.settings import settings_record, state_record
 
+from ..iir import sos_section
+from .separate import BAND_HIGH_PER_F_MAX, BAND_LOW_PER_F_MIN, VIBRATION_HP_ORDER, VIBRATION_LP_ORDER, band_sos
+
 TRANSITION_REL = 0.5   # the low-pass's transition band: half its cut-off wide
 HAMMING_WIDTH = 3.3    # a Hamming window's transition is 3.3 / (taps·T) wide
 MIN_WEIGHT = 0.5       # an output needs half of its window's weight on known samples
+FUSE_CROSSOVER_HZ = 5.0   # below it the twist is the teeth's, above it the EMF's where coherent
+FUSE_ORDER = 4            # the crossover's high-pass order
+FUSE_MEMORY_S = 1.0       # memory of the EMF's gain and coherence
+FUSE_WARM_S = 0.1         # the EMF is weighed only after this much of both routes
+COHERENCE_OFF = 0.25      # the EMF's weight: 0 at this coherence with the phase route's rate ...
+COHERENCE_FULL = 0.5      # ... 1 from this one on
+FUSE_TOP_PER_GRID = 0.04  # the EMF is fused while the vibration band's top (2·f_max) is at most
+                          # 4 % of the grid rate: its low-pass runs at the input rate, the phase
+                          # route's at the grid rate, and the two differ by 0.1 % at 200 Hz but
+                          # 2.4 % at 1 kHz (at 0.3 of the cut-off, a 10 kHz grid)
+FUSE_SECTIONS = 2         # K as second-order sections
+FUSE_RING = 128           # the per-tooth twist's last grid samples, for the band's delay
+
+FUSE_SETTINGS = np.dtype((np.record, [
+    ("sos", np.float64, (FUSE_SECTIONS, 6)),   # K = HP_x/(high-pass·s) at the grid rate
+    ("rate_hz", np.float64),                   # the grid rate
+    ("forget", np.float64),                    # the sums' decay per grid sample
+    ("warm", np.int64),                        # grid samples of both routes before the EMF counts
+    ("fused", np.int64),                       # 1: the EMF may be fused (FUSE_TOP_PER_GRID)
+    ("lag", np.int64),                         # the band's low-pass delay, grid samples
+]))
+
+FUSE_STATE = np.dtype((np.record, [
+    ("z", np.float64, (FUSE_SECTIONS, 2)),     # K's section states
+    ("sums", np.float64, (6,)),                # Σuu, Σuv, Σvv, Σur, Σvr, Σrr (v = du/dt), decaying
+    ("u_prev", np.float64),                    # the previous u (NaN: none)
+    ("seen", np.int64),                        # grid samples with both routes
+    ("teeth", np.float64, (FUSE_RING,)),       # the per-tooth twist, grid index g in slot g mod FUSE_RING
+]))
 
 TWIST_SETTINGS = np.dtype((np.record, [
     ("ratio", np.int64),   # grid samples per output sample
@@ -41,6 +83,92 @@ def low_pass_taps(cutoff_hz: float, rate_hz: float) -> np.ndarray:
     half = int(math.ceil(HAMMING_WIDTH * rate_hz / (TRANSITION_REL * cutoff_hz) / 2))
     taps = design("firwin", 2 * half + 1, min(cutoff_hz, 0.45 * rate_hz), fs=rate_hz, window="hamming")
     return taps / taps.sum()
+
+
+def fuse_sos(search_hz: tuple[float, float], rate_hz: float) -> np.ndarray:
+    """K = HP_x/(H·s) as SOS at the grid rate, H the vibration band's high-pass (at
+    BAND_LOW_PER_F_MIN·f_min) and 1/s the rectangular sum: (g_x/g_h)·T·(1 − z⁻¹)·A_h/A_x, the
+    crossover's zeros (1 − z⁻¹)⁴ cancelling the band's two and the sum's pole."""
+    hp = band_sos(VIBRATION_HP_ORDER, BAND_LOW_PER_F_MIN * search_hz[0], "highpass", rate_hz)[0]
+    x = band_sos(FUSE_ORDER, FUSE_CROSSOVER_HZ, "highpass", rate_hz)   # g_x: its b0s' product
+    gain = np.prod(x[:, 0]) / hp[0] / rate_hz
+    sos = x.copy()
+    sos[0, :3] = hp[3:]                  # A_h over the first section's poles
+    sos[1, :3] = (gain, -gain, 0.0)      # (1 − z⁻¹) over the second's
+    return sos
+
+
+def band_lag(search_hz: tuple[float, float], rate_hz: float) -> int:
+    """The vibration band's low-pass delay in grid samples: its phase delay at the middle of
+    the search range (its phase runs nearly straight below half its cut-off)."""
+    sos = band_sos(VIBRATION_LP_ORDER, BAND_HIGH_PER_F_MAX * search_hz[1], "lowpass", rate_hz)
+    w = math.pi * (search_hz[0] + search_hz[1]) / rate_hz
+    z = np.exp(-1j * w * np.arange(3))
+    h = np.prod((sos[:, :3] @ z) / (sos[:, 3:] @ z))
+    lag = int(round(-np.angle(h) / w))
+    if not 0 <= lag < FUSE_RING:
+        raise ValueError(f"the vibration band's delay ({lag} grid samples) is out of range")
+    return lag
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def fuse_kernel(teeth, rate, u, start, settings, state):
+    """The per-tooth twist with the EMF's oscillation above the crossover (module docstring),
+    ``lag`` grid samples late: the correction at grid index g, delayed by the band's low-pass,
+    meets the twist at g − lag.
+
+    Parameters
+    ----------
+    teeth, rate : ndarray of float64
+        The per-tooth twist (rad) and its band-passed rate (rad/s) on the grid.
+    u : ndarray of float64
+        The turbine's vibration component less the gearbox's, on the same samples (V).
+    start : int
+        Grid index of the first samples.
+    settings : ndarray of one FUSE_SETTINGS record
+    state : ndarray of one FUSE_STATE record
+        Updated in place.
+
+    Returns
+    -------
+    ndarray of float64
+        The fused twist at grid indices ``start − lag`` on (NaN where no tooth is known).
+    """
+    cfg, st = settings[0], state[0]
+    sos, forget, warm, fs, lag = cfg.sos, cfg.forget, cfg.warm, cfg.rate_hz, cfg.lag
+    s = st.sums.copy()   # Σuu, Σuv, Σvv, Σur, Σvr, Σrr (v = du/dt), decaying
+    seen, u_prev = st.seen, st.u_prev
+    out = np.empty(len(teeth))
+    for k in range(len(teeth)):
+        d = 0.0
+        v = (u[k] - u_prev) * fs
+        u_prev = u[k]
+        r = rate[k]
+        for q in range(6):
+            s[q] *= forget
+        if r == r and v == v:
+            s[0] += u[k] * u[k]
+            s[1] += u[k] * v
+            s[2] += v * v
+            s[3] += u[k] * r
+            s[4] += v * r
+            s[5] += r * r
+            seen += 1
+            det = s[0] * s[2] - s[1] * s[1]
+            if cfg.fused != 0 and seen > warm and det > 0.0 and s[5] > 0.0:
+                a = (s[3] * s[2] - s[4] * s[1]) / det   # r ≈ a·u + b·v: the gain and a delay
+                b = (s[4] * s[0] - s[3] * s[1]) / det
+                rho = (a * s[3] + b * s[4]) / s[5]       # the share of r they explain
+                weight = min(1.0, max(0.0, (rho - COHERENCE_OFF) / (COHERENCE_FULL - COHERENCE_OFF)))
+                d = weight * (a * u[k] + b * v - r)
+        for q in range(FUSE_SECTIONS):
+            d, st.z[q, 0], st.z[q, 1] = sos_section(sos[q, 0], sos[q, 1], sos[q, 2], sos[q, 4],
+                                                    sos[q, 5], st.z[q, 0], st.z[q, 1], d)
+        st.teeth[(start + k) % FUSE_RING] = teeth[k]
+        out[k] = st.teeth[(start + k - lag) % FUSE_RING] + d
+    st.sums[:] = s
+    st.seen, st.u_prev = seen, u_prev
+    return out
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -113,14 +241,18 @@ def flush_kernel(settings, state, taps, ring):
 
 
 class TwistSmoother(Stage):
-    """per-tooth twist on the vibration grid -> twist at the output rate, zero-phase, ``delay``
-    output samples late (rounded up)."""
+    """(per-tooth twist, its band-passed rate, the gearbox and turbine vibration components), on
+    the vibration grid -> twist at the output rate, zero-phase, ``delay`` output samples late
+    (rounded up)."""
 
-    def __init__(self, teeth: str, twist: str, *, cutoff_hz: float, output_rate_hz: float):
-        self.inputs, self.outputs = (teeth,), (twist,)
-        self.cutoff, self.out_rate = cutoff_hz, output_rate_hz
+    def __init__(self, teeth: str, rate: str, vibration: tuple[str, str], twist: str, *,
+                 cutoff_hz: float, output_rate_hz: float, search_hz: tuple[float, float]):
+        self.inputs, self.outputs = (teeth, rate, *vibration), (twist,)
+        self.cutoff, self.out_rate, self.search_hz = cutoff_hz, output_rate_hz, search_hz
         self.cfg = None
         self.state = state_record(TWIST_STATE, first=-1).base
+        self.fuse_state = None
+        self.next_in = self.fused_from = None
         self.last = None
         self.delay = 0
 
@@ -133,30 +265,52 @@ class TwistSmoother(Stage):
         self.cfg = settings_record(TWIST_SETTINGS, ratio=int(ratio), half=half).base
         self.ring = np.full(1 << (2 * half + 2).bit_length(), np.nan)
         self.delay = -(-half // int(ratio))
+        self.fuse = settings_record(FUSE_SETTINGS, sos=fuse_sos(self.search_hz, rate_hz), rate_hz=rate_hz,
+                                    forget=math.exp(-1.0 / (FUSE_MEMORY_S * rate_hz)),
+                                    warm=int(FUSE_WARM_S * rate_hz),
+                                    fused=int(BAND_HIGH_PER_F_MAX * self.search_hz[1] <= FUSE_TOP_PER_GRID * rate_hz),
+                                    lag=band_lag(self.search_hz, rate_hz)).base
+        self._fresh()
+
+    def _fresh(self) -> None:
+        """The fusion afresh (at the start and after a gap): no tooth, no sums."""
+        self.fuse_state = state_record(FUSE_STATE, u_prev=np.nan).base
+        self.fuse_state[0].teeth[:] = np.nan
 
     def _chunk(self, like: Chunk, first: int, y: np.ndarray) -> Chunk:
         return Chunk(self.outputs[0], first, self.out_rate, y, "rad", like.origin_ns)
 
-    def process(self, chunk: Chunk) -> list[Chunk]:
+    def process(self, chunk: Chunk, rate: Chunk, gearbox: Chunk, turbine: Chunk) -> list[Chunk]:
         if self.cfg is None:
             self._setup(chunk.rate_hz)
         out = []
         st = self.state[0]
-        if len(chunk) and self.last is not None and chunk.start != st.seen:
+        if len(chunk) and self.last is not None and chunk.start != self.next_in:
             out += self.finish()  # a gap: the outputs before it, then afresh
             st.first, st.next_out = -1, -(-chunk.start // int(self.cfg[0].ratio))
+            self._fresh()
         if not len(chunk):
             return out
         if self.last is None:  # the first output: the first on the grid from here
             st.next_out = -(-chunk.start // int(self.cfg[0].ratio))
-        self.last = chunk
+        self.last, self.next_in = chunk, chunk.stop
         first = int(st.next_out)
-        y = twist_kernel(chunk.samples.astype(np.float64), chunk.start, self.cfg, self.state,
-                         self.taps, self.ring)
+        u = turbine.samples.astype(np.float64) - gearbox.samples
+        fused = fuse_kernel(chunk.samples.astype(np.float64), rate.samples.astype(np.float64), u,
+                            chunk.start, self.fuse, self.fuse_state)
+        if st.first < 0:   # the stream starts here: nothing fused before
+            self.fused_from = chunk.start
+        lo = chunk.start - int(self.fuse[0].lag)
+        skip = max(0, self.fused_from - lo)
+        y = twist_kernel(fused[skip:], lo + skip, self.cfg, self.state, self.taps, self.ring)
         return out + [self._chunk(chunk, first, y)]
 
     def finish(self) -> list[Chunk]:
         if self.last is None:
             return []
         first = int(self.state[0].next_out)
-        return [self._chunk(self.last, first, flush_kernel(self.cfg, self.state, self.taps, self.ring))]
+        lo = max(self.fused_from, self.next_in - int(self.fuse[0].lag))   # the last teeth, their
+        tail = self.fuse_state[0].teeth[np.arange(lo, self.next_in) % FUSE_RING]  # correction unknown
+        y = twist_kernel(tail, lo, self.cfg, self.state, self.taps, self.ring)
+        y = np.concatenate([y, flush_kernel(self.cfg, self.state, self.taps, self.ring)])
+        return [self._chunk(self.last, first, y)]
