@@ -7,14 +7,14 @@ result compared with the stage's output from the same replay.
 from __future__ import annotations
 
 import copy
-from types import SimpleNamespace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from benchmarks import plain as P
-from benchmarks.chain_stages import stage_inputs
+from benchmarks.chain_stages import batches, stage_inputs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -103,7 +103,8 @@ def test_stiffness_tracker_twist_and_torque(torque):
     teeth, rate, vg, vt = (P.common._joined(smoother, seen, k) for k in range(4))
     fuse = SimpleNamespace(**{k: st.fuse[0][k] for k in st.fuse.dtype.names})
     assert fuse.fused and fuse.lag > 0   # the demo's EMF is fused
-    y = P.stiffness.twist_smoother(P.torque.fused_twist(teeth, rate, vt - vg, fuse), st.taps,
+    smoother_start = batches(smoother, seen)[0][0].start
+    y = P.stiffness.twist_smoother(P.torque.fused_twist(teeth, rate, vt - vg, smoother_start, fuse), st.taps,
                                    int(st.cfg[0].ratio), MIN_WEIGHT)
     ref = _cat(seen, "/torque/twist")
     assert np.array_equal(np.isnan(y[:len(ref)]), np.isnan(ref)) and np.isfinite(ref).mean() > 0.9

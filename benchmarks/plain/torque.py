@@ -170,11 +170,11 @@ def phase(stage, seen):
 
 # --- TwistSmoother's fusion -------------------------------------------------------------------
 
-def fused_twist(teeth, rate, u, fuse):
+def fused_twist(teeth, rate, u, start, fuse):
     """The per-tooth twist with the EMF's oscillation (``twist.fuse_kernel``, all at once): the
-    decaying sums by lfilter, the gain, delay and coherence per sample, K by sosfilt, the
+    decaying sums by lfilter, the gain, delay and coherence at the updates, K by sosfilt, the
     correction ``lag`` samples back; the last ``lag`` samples uncorrected."""
-    from stages.torque.twist import COHERENCE_FULL, COHERENCE_OFF
+    from stages.torque.twist import COHERENCE_FULL, COHERENCE_OFF, FUSE_UPDATE
 
     v = np.diff(u, prepend=np.nan) * fuse.rate_hz
     ok = np.isfinite(rate) & np.isfinite(v)
@@ -182,11 +182,21 @@ def fused_twist(teeth, rate, u, fuse):
     decay = lambda x: signal.lfilter([1.0], [1.0, -fuse.forget], x)   # noqa: E731
     s = [decay(p) for p in (uu * uu, uu * vv, vv * vv, uu * rr, vv * rr, rr * rr)]
     det = s[0] * s[2] - s[1] * s[1]
-    use = bool(fuse.fused) & ok & (np.cumsum(ok) > fuse.warm) & (det > 0) & (s[5] > 0)
+    seen = np.cumsum(ok)
+    use = bool(fuse.fused) & (seen > fuse.warm) & (det > 0) & (s[5] > 0)
     with np.errstate(invalid="ignore", divide="ignore"):
         a, b = (s[3] * s[2] - s[4] * s[1]) / det, (s[4] * s[0] - s[3] * s[1]) / det
         weight = np.clip(((a * s[3] + b * s[4]) / s[5] - COHERENCE_OFF) / (COHERENCE_FULL - COHERENCE_OFF), 0, 1)
-        d = np.where(use, weight * (a * uu + b * vv - rr), 0.0)
+        weight = np.minimum(weight, (seen - fuse.warm) / fuse.warm)
+    # updated on the global grid every FUSE_UPDATE samples, held between (a, b kept when unused)
+    g = start + np.arange(len(u))
+    at = (g % FUSE_UPDATE == 0)
+    last_at = np.maximum.accumulate(np.where(at, np.arange(len(u)), -1))
+    kept = np.maximum.accumulate(np.where(at & use, np.arange(len(u)), -1))
+    pick = lambda x, k: np.where(k >= 0, x[np.maximum(k, 0)], 0.0)   # noqa: E731
+    a, b = pick(a, kept), pick(b, kept)
+    weight = pick(np.where(use, weight, 0.0), last_at)
+    d = np.where(ok, weight * (a * uu + b * vv - rr), 0.0)
     y = signal.sosfilt(fuse.sos, d)
     lag = int(fuse.lag)
     return teeth + np.concatenate([y[lag:], np.zeros(lag)])

@@ -39,7 +39,8 @@ MIN_WEIGHT = 0.5       # an output needs half of its window's weight on known sa
 FUSE_CROSSOVER_HZ = 5.0   # below it the twist is the teeth's, above it the EMF's where coherent
 FUSE_ORDER = 4            # the crossover's high-pass order
 FUSE_MEMORY_S = 1.0       # memory of the EMF's gain and coherence
-FUSE_WARM_S = 0.1         # the EMF is weighed only after this much of both routes
+FUSE_WARM_S = 0.25        # the EMF is weighed only after this much of both routes, fully
+                          # after twice as much (an early gain errs by tens of per cent)
 COHERENCE_OFF = 0.25      # the EMF's weight: 0 at this coherence with the phase route's rate ...
 COHERENCE_FULL = 0.5      # ... 1 from this one on
 FUSE_TOP_PER_GRID = 0.04  # the EMF is fused while the vibration band's top (2·f_max) is at most
@@ -48,6 +49,7 @@ FUSE_TOP_PER_GRID = 0.04  # the EMF is fused while the vibration band's top (2·
                           # 2.4 % at 1 kHz (at 0.3 of the cut-off, a 10 kHz grid)
 FUSE_SECTIONS = 2         # K as second-order sections
 FUSE_RING = 128           # the per-tooth twist's last grid samples, for the band's delay
+FUSE_UPDATE = 8           # gain, delay and weight updated every 8 grid samples (global grid)
 
 FUSE_SETTINGS = np.dtype((np.record, [
     ("sos", np.float64, (FUSE_SECTIONS, 6)),   # K = HP_x/(high-pass·s) at the grid rate
@@ -62,6 +64,9 @@ FUSE_STATE = np.dtype((np.record, [
     ("z", np.float64, (FUSE_SECTIONS, 2)),     # K's section states
     ("sums", np.float64, (6,)),                # Σuu, Σuv, Σvv, Σur, Σvr, Σrr (v = du/dt), decaying
     ("u_prev", np.float64),                    # the previous u (NaN: none)
+    ("a", np.float64),                         # the last update's gain (rad/s per V)
+    ("b", np.float64),                         # its delay term (rad per V)
+    ("weight", np.float64),                    # the EMF's weight, 0 … 1
     ("seen", np.int64),                        # grid samples with both routes
     ("teeth", np.float64, (FUSE_RING,)),       # the per-tooth twist, grid index g in slot g mod FUSE_RING
 ]))
@@ -137,16 +142,16 @@ def fuse_kernel(teeth, rate, u, start, settings, state):
     cfg, st = settings[0], state[0]
     sos, forget, warm, fs, lag = cfg.sos, cfg.forget, cfg.warm, cfg.rate_hz, cfg.lag
     s = st.sums.copy()   # Σuu, Σuv, Σvv, Σur, Σvr, Σrr (v = du/dt), decaying
-    seen, u_prev = st.seen, st.u_prev
+    seen, u_prev, a, b, weight = st.seen, st.u_prev, st.a, st.b, st.weight
     out = np.empty(len(teeth))
     for k in range(len(teeth)):
-        d = 0.0
         v = (u[k] - u_prev) * fs
         u_prev = u[k]
         r = rate[k]
+        ok = r == r and v == v
         for q in range(6):
             s[q] *= forget
-        if r == r and v == v:
+        if ok:
             s[0] += u[k] * u[k]
             s[1] += u[k] * v
             s[2] += v * v
@@ -154,20 +159,23 @@ def fuse_kernel(teeth, rate, u, start, settings, state):
             s[4] += v * r
             s[5] += r * r
             seen += 1
-            det = s[0] * s[2] - s[1] * s[1]
+        if (start + k) % FUSE_UPDATE == 0:   # r ≈ a·u + b·v: the gain and a delay, and the
+            det = s[0] * s[2] - s[1] * s[1]  # share of r they explain
+            weight = 0.0
             if cfg.fused != 0 and seen > warm and det > 0.0 and s[5] > 0.0:
-                a = (s[3] * s[2] - s[4] * s[1]) / det   # r ≈ a·u + b·v: the gain and a delay
+                a = (s[3] * s[2] - s[4] * s[1]) / det
                 b = (s[4] * s[0] - s[3] * s[1]) / det
-                rho = (a * s[3] + b * s[4]) / s[5]       # the share of r they explain
-                weight = min(1.0, max(0.0, (rho - COHERENCE_OFF) / (COHERENCE_FULL - COHERENCE_OFF)))
-                d = weight * (a * u[k] + b * v - r)
+                rho = (a * s[3] + b * s[4]) / s[5]
+                weight = min(1.0, max(0.0, (rho - COHERENCE_OFF) / (COHERENCE_FULL - COHERENCE_OFF)),
+                             (seen - warm) / warm)
+        d = weight * (a * u[k] + b * v - r) if ok else 0.0
         for q in range(FUSE_SECTIONS):
             d, st.z[q, 0], st.z[q, 1] = sos_section(sos[q, 0], sos[q, 1], sos[q, 2], sos[q, 4],
                                                     sos[q, 5], st.z[q, 0], st.z[q, 1], d)
         st.teeth[(start + k) % FUSE_RING] = teeth[k]
         out[k] = st.teeth[(start + k - lag) % FUSE_RING] + d
     st.sums[:] = s
-    st.seen, st.u_prev = seen, u_prev
+    st.seen, st.u_prev, st.a, st.b, st.weight = seen, u_prev, a, b, weight
     return out
 
 
@@ -295,9 +303,9 @@ class TwistSmoother(Stage):
             st.next_out = -(-chunk.start // int(self.cfg[0].ratio))
         self.last, self.next_in = chunk, chunk.stop
         first = int(st.next_out)
-        u = turbine.samples.astype(np.float64) - gearbox.samples
-        fused = fuse_kernel(chunk.samples.astype(np.float64), rate.samples.astype(np.float64), u,
-                            chunk.start, self.fuse, self.fuse_state)
+        u = np.subtract(turbine.samples, gearbox.samples, dtype=np.float64)
+        fused = fuse_kernel(np.asarray(chunk.samples, np.float64), np.asarray(rate.samples, np.float64),
+                            u, chunk.start, self.fuse, self.fuse_state)
         if st.first < 0:   # the stream starts here: nothing fused before
             self.fused_from = chunk.start
         lo = chunk.start - int(self.fuse[0].lag)
