@@ -1,22 +1,26 @@
-"""The replay reading of the twist: the per-tooth twist, its oscillation read off the additive
+"""The replay reading of the twist: the per-tooth twist, its oscillation taken from the additive
 vibration EMF where that carries it, low-passed with zero phase.
 
 The per-tooth twist on the vibration grid (``teeth.py``) holds the within-revolution twist and
-each tooth's noise, at the Cramér–Rao floor of the carriers' noise. Where the sensors also
-carry the additive vibration EMF (eq. 14, each ∝ its end's torsional velocity, x̃1 = −J_T·Σi²/J_B·x̃2,
-eq. 9), the difference u of the two vibration components is the twist rate times an unknown
-gain, through the band-pass B of the vibration component: the same band-pass the phase route
-puts on the twist's rate, r = B·dδα/dt. Over ``FUSE_MEMORY_S`` the gain α = Σu·r/Σu² (u carries
-little noise, so the regression is unbiased) and the coherence ρ = (Σu·r)²/(Σu²·Σr²) are read;
-the twist is δα + K·γ·(α·u − r) with K = HP_x/(B's high-pass·s), a 4th-order high-pass at
-FUSE_CROSSOVER_HZ over the band-pass's own: above the crossover the EMF's twist replaces the
-teeth's (their noise cancels), below it the teeth's stays; γ rises from 0 to 1 as ρ goes from
-COHERENCE_OFF to COHERENCE_FULL (no EMF: the teeth alone). A symmetric (linear-phase) windowed-sinc low-pass of cut-off
-``twist_band_hz`` (the search range's top by default: the torsional line lies below it) keeps
-the oscillation undelayed once read ``half`` grid samples late, its declared ``delay``: the
-output at index k is emitted when grid sample k·R + half has arrived. Taps on unknown (NaN)
-samples are left out and the rest renormalised; with less than MIN_WEIGHT of the window known,
-the output is NaN. Torque M = c·δα then keeps the twist's bandwidth (eq. 17).
+each tooth's noise, at the Cramér–Rao density of the carriers' noise. Where the sensors also
+carry the additive vibration EMF (eq. 14, each ∝ its end's torsional velocity; x̃1 = −J_T·Σi²/J_B·x̃2,
+eq. 9), the difference u of the two vibration components is the twist rate times a gain the rig
+does not state, through the vibration band B: the band the phase route puts on the twist's rate,
+r = B·dδα/dt. Every FUSE_UPDATE grid samples, over FUSE_MEMORY_S, r ≈ a·u + b·du/dt is regressed
+(the gain, and a delay for the two bands' low-passes, one at the input rate, one at the grid
+rate; u carries little noise, so the fit is unbiased) with the share ρ of r it explains. The
+twist is δα(t − lag) + K·γ·(a·u + b·u' − r) with K = HP_x/(B's high-pass·s), a 4th-order
+high-pass at FUSE_CROSSOVER_HZ: above the crossover the EMF's twist replaces the teeth's, whose
+noise cancels where B's low-pass is a pure delay (``lag``, up to about half its cut-off); below
+it the teeth's stays. γ rises from 0 to 1 as ρ goes from COHERENCE_OFF to COHERENCE_FULL (no
+EMF: the teeth alone, bit for bit) and over FUSE_WARM_S after the start; fused only while B's
+top is at most FUSE_TOP_PER_GRID of the grid rate. A symmetric (linear-phase) windowed-sinc
+low-pass of cut-off ``twist_band_hz`` (the search range's top by default: the torsional line
+lies below it) keeps the oscillation undelayed once read ``half`` grid samples late, its
+declared ``delay``: the output at index k is emitted when grid sample k·R + half + lag has
+arrived. Taps on unknown (NaN) samples are left out and the rest renormalised; with less than
+MIN_WEIGHT of the window known, the output is NaN. Torque M = c·δα then keeps the twist's
+bandwidth (eq. 17).
 """
 
 from __future__ import annotations
@@ -272,12 +276,13 @@ class TwistSmoother(Stage):
         half = len(self.taps) // 2
         self.cfg = settings_record(TWIST_SETTINGS, ratio=int(ratio), half=half).base
         self.ring = np.full(1 << (2 * half + 2).bit_length(), np.nan)
-        self.delay = -(-half // int(ratio))
+        lag = band_lag(self.search_hz, rate_hz)
+        self.delay = -(-(half + lag) // int(ratio))
         self.fuse = settings_record(FUSE_SETTINGS, sos=fuse_sos(self.search_hz, rate_hz), rate_hz=rate_hz,
                                     forget=math.exp(-1.0 / (FUSE_MEMORY_S * rate_hz)),
                                     warm=int(FUSE_WARM_S * rate_hz),
                                     fused=int(BAND_HIGH_PER_F_MAX * self.search_hz[1] <= FUSE_TOP_PER_GRID * rate_hz),
-                                    lag=band_lag(self.search_hz, rate_hz)).base
+                                    lag=lag).base
         self._fresh()
 
     def _fresh(self) -> None:
