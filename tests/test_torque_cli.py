@@ -5,8 +5,9 @@ The end-to-end bench (seed 57) was not used while tuning. Its limits were fixed,
 version of the chain was run on it, from 40 other realisations of its scenario (seeds
 2000-2039, tuning), near their 90th percentile and never looser than issue 14's targets but for
 the twist: at 7.4 samples per tooth (60 kHz, 44 teeth, 11 krpm) the straight lines the tooth
-demodulation integrates miss the carrier's curvature by about 1 mrad a tooth, and those
-realisations read the twist within 0.086 % (median; 0.090 % at the 90th percentile).
+demodulation then integrated missed the carrier's curvature by about 1 mrad a tooth, and those
+realisations read the twist within 0.086 % (median; 0.090 % at the 90th percentile). The
+two-tooth Hann window since misses by less; the limit stands.
 """
 
 import numpy as np
