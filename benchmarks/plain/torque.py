@@ -1,5 +1,6 @@
-"""Plain numpy/scipy references of the torque stages Separate and PhaseDifference (the tracker's
-is ``tracker.py``, the readings' ``stiffness.py``)."""
+"""Plain numpy/scipy references of the torque stages Separate and PhaseDifference and of the
+twist's fusion with the vibration EMF (the tracker's is ``tracker.py``, the readings' and the
+twist's low-pass ``stiffness.py``)."""
 
 from __future__ import annotations
 
@@ -128,22 +129,23 @@ def phase_difference(x1, x2, start, *, teeth, psi0, period, fs, amp_window, amp_
     o_twist[~(o_speed >= speed_min) | (np.abs(o_psi - psi0) > math.pi)] = np.nan
     if grid is None:
         return o_psi, o_speed, o_twist
-    # each window between consecutive teeth of an acquisition (from the second on, as the stage)
+    # each two-tooth window of an acquisition, centred on its second tooth on (as the stage)
     x1f, x2f = np.nan_to_num(x1), np.nan_to_num(x2)
     tau, value = [np.array([float(start)])], [np.array([np.nan])]   # no tooth before the start
     last_twist = np.full(len(psi), np.nan)   # the causal twist after each tooth
     for a, b in segments(new):
-        if b - a < 2:
+        if b - a < 3:
             continue
-        ja, jb = np.arange(a, b - 1), np.arange(a + 1, b)   # window w between teeth ja and jb
-        d = window_phases(x1f, x2f, t1[ja], t1[jb])
-        coarse = 0.5 * (psi[ja] + psi[jb])
+        # window w centred on tooth jm, from tooth ja to tooth jc (known at jc)
+        ja, jm, jc = np.arange(a, b - 2), np.arange(a + 1, b - 1), np.arange(a + 2, b)
+        d = window_phases(x1f, x2f, t1[ja], t1[jm], t1[jc])
+        coarse = psi[jm]
         fine = d + 2 * np.pi * np.round((coarse - d) / (2 * np.pi))
         psi_fix = pattern_corrected(fine, teeth, grid.pattern_weight)
-        ok = full[jb] & (speed[jb] >= speed_min) & (np.abs(psi_rev[jb] - psi0) <= math.pi)
-        tau.append(start + 0.5 * (t1[ja] + t1[jb]))
-        value.append(np.where(ok, (psi_fix + 2 * np.pi * wraps[jb] - psi0) / teeth, np.nan))
-        last_twist[jb] = np.where(ok, np.where(np.isfinite(value[-1]), value[-1], (psi_rev[jb] - psi0) / teeth), np.nan)
+        ok = full[jc] & (speed[jc] >= speed_min) & (np.abs(psi_rev[jc] - psi0) <= math.pi)
+        tau.append(start + t1[jm])
+        value.append(np.where(ok, (psi_fix + 2 * np.pi * wraps[jc] - psi0) / teeth, np.nan))
+        last_twist[jc] = np.where(ok, np.where(np.isfinite(value[-1]), value[-1], (psi_rev[jc] - psi0) / teeth), np.nan)
     tau, value = np.concatenate(tau), np.concatenate(value)
     gi = np.arange(-(-start // grid.grid), -(-(start + len(x1) - grid.grid_delay) // grid.grid))
     v, rate = tooth_grid(tau, value, gi * grid.grid, fs / grid.grid, grid.rate_sos, grid.rate_settle)
@@ -164,3 +166,37 @@ def _phase_args(stage, seen):
 def phase(stage, seen):
     x1, x2, start, kw = _phase_args(stage, seen)
     return 2 * len(x1), best_time(lambda: phase_difference(x1, x2, start, **kw), repeat=3, min_time=0.0)
+
+
+# --- TwistSmoother's fusion -------------------------------------------------------------------
+
+def fused_twist(teeth, rate, u, start, fuse):
+    """The per-tooth twist with the EMF's oscillation (``twist.fuse_kernel``, all at once): the
+    decaying sums by lfilter, the gain, delay and coherence at the updates, K by sosfilt, the
+    correction ``lag`` samples back; the last ``lag`` samples uncorrected."""
+    from stages.torque.twist import COHERENCE_FULL, COHERENCE_OFF, FUSE_UPDATE
+
+    v = np.diff(u, prepend=np.nan) * fuse.rate_hz
+    ok = np.isfinite(rate) & np.isfinite(v)
+    uu, vv, rr = (np.where(ok, x, 0.0) for x in (u, v, rate))
+    decay = lambda x: signal.lfilter([1.0], [1.0, -fuse.forget], x)   # noqa: E731
+    s = [decay(p) for p in (uu * uu, uu * vv, vv * vv, uu * rr, vv * rr, rr * rr)]
+    det = s[0] * s[2] - s[1] * s[1]
+    seen = np.cumsum(ok)
+    use = bool(fuse.fused) & (seen > fuse.warm) & (det > 0) & (s[5] > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a, b = (s[3] * s[2] - s[4] * s[1]) / det, (s[4] * s[0] - s[3] * s[1]) / det
+        weight = np.clip(((a * s[3] + b * s[4]) / s[5] - COHERENCE_OFF) / (COHERENCE_FULL - COHERENCE_OFF), 0, 1)
+        weight = np.minimum(weight, (seen - fuse.warm) / fuse.warm)
+    # updated on the global grid every FUSE_UPDATE samples, held between (a, b kept when unused)
+    g = start + np.arange(len(u))
+    at = (g % FUSE_UPDATE == 0)
+    last_at = np.maximum.accumulate(np.where(at, np.arange(len(u)), -1))
+    kept = np.maximum.accumulate(np.where(at & use, np.arange(len(u)), -1))
+    pick = lambda x, k: np.where(k >= 0, x[np.maximum(k, 0)], 0.0)   # noqa: E731
+    a, b = pick(a, kept), pick(b, kept)
+    weight = pick(np.where(use, weight, 0.0), last_at)
+    d = np.where(ok, weight * (a * uu + b * vv - rr), 0.0)
+    y = signal.sosfilt(fuse.sos, d)
+    lag = int(fuse.lag)
+    return teeth + np.concatenate([y[lag:], np.zeros(lag)])
