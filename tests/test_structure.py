@@ -34,3 +34,16 @@ def test_no_module_outside_tests_is_over_400_lines():
     long = {str(p.relative_to(ROOT)): n for p in files
             if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
     assert long == {}
+
+
+def test_record_fields_do_not_shadow_numpy_attributes():
+    """Kernels read a state or settings record's fields by attribute (``st.total``): a field named
+    like an ``np.record`` attribute (``sum``, ``mean``, ``size`` ...) reads as that attribute once
+    numba's JIT is off (the pure-Python benchmark, a debugger), not as the field."""
+    import numpy as np
+
+    taken = set(dir(np.record))
+    records = {f"{m.__name__}.{name}": dt for m in _modules(stages) + _modules(pipeline)
+               for name, dt in vars(m).items() if isinstance(dt, np.dtype) and dt.type is np.record}
+    assert len(records) > 20
+    assert {k: sorted(set(dt.names) & taken) for k, dt in records.items() if set(dt.names) & taken} == {}

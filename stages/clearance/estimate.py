@@ -30,7 +30,7 @@ ESTIMATE_SETTINGS = np.dtype((np.record, [
 #: state of :func:`window_mean_kernel`
 WINDOW_STATE = np.dtype((np.record, [
     ("end", np.int64),       # end of the open window on the global grid (-1: before the first event)
-    ("sum", np.float64),     # sum and count of the finite values in it
+    ("total", np.float64),   # sum and count of the finite values in it
     ("count", np.int64),
 ]))
 
@@ -189,12 +189,12 @@ def window_mean_kernel(index, value, watermark, settings, state):
         until = index[e] if e < n else watermark
         while st.end >= 0 and st.end <= until:   # the windows this event (or the watermark) closes
             ends[m] = st.end
-            means[m] = st.sum / st.count if st.count > 0 else np.nan
-            st.sum, st.count = 0.0, 0
+            means[m] = st.total / st.count if st.count > 0 else np.nan
+            st.total, st.count = 0.0, 0
             st.end += decim
             m += 1
         if e < n and value[e] == value[e]:
-            st.sum += value[e]
+            st.total += value[e]
             st.count += 1
     return ends[:m], means[:m]
 
