@@ -10,6 +10,7 @@ chunk); :func:`time_ordered` merges groups stored out of time order.
 
 from __future__ import annotations
 
+import hashlib
 import heapq
 import os
 import struct
@@ -25,6 +26,10 @@ from .mcap_records import (ATTACHMENT, CHANNEL, CHUNK, DATA_END, FOOTER, HEADER,
 #: chunks whose time ranges may interleave (out-of-order storage) and still come out in order
 REORDER_WINDOW = 8
 _RESYNC_BLOCK = 1 << 20
+#: the size of a CRC-less group's digest (BLAKE2b): a false match would drop a chunk
+_DIGEST_BYTES = 16
+#: what is digested of each message before its data: log time, channel id, data length
+_MESSAGE_KEY = struct.Struct("<QHQ")
 
 
 class Problem(NamedTuple):
@@ -291,18 +296,50 @@ def _next_tag(block: bytes, k: int) -> int:
     return min(hits) if hits else -1
 
 
+class Fingerprint(NamedTuple):
+    """What duplicate detection keeps of a group: no message data, so no chunk stays alive."""
+
+    offset: int
+    start_ns: int
+    end_ns: int
+    count: int
+    crc: int
+    digest: bytes   # of the messages, for a group without a CRC (b"" with one)
+
+
+def fingerprint(g: Group) -> Fingerprint:
+    """``g``'s :class:`Fingerprint` (its messages digested only when it has no CRC)."""
+    return Fingerprint(g.offset, g.start_ns, g.end_ns, len(g.messages), g.crc,
+                       b"" if g.crc else _digest(g))
+
+
+def _digest(g: Group) -> bytes:
+    h = hashlib.blake2b(digest_size=_DIGEST_BYTES)
+    for m in g.messages:
+        h.update(_MESSAGE_KEY.pack(m.log_time, m.channel_id, len(m.data)))
+        h.update(m.data)
+    return h.digest()
+
+
 def time_ordered(groups: Iterable[Group], window: int = REORDER_WINDOW,
                  on_reorder: Callable[[Group, int], None] | None = None,
-                 on_duplicate: Callable[[Group, Group], None] | None = None) -> Iterator[Message]:
+                 on_duplicate: Callable[[Group, Fingerprint], None] | None = None,
+                 ordered: bool = False) -> Iterator[Message]:
     """Messages of ``groups`` in log-time order, for groups displaced by fewer than ``window``.
 
-    A group whose bytes repeat one of the last ``window`` groups (same CRC and messages) is a
-    duplicated chunk: ``on_duplicate(group, original)`` and it is dropped. A group lying wholly
-    before the start of a group stored ahead of it is ``on_reorder(group, latest_start_ns)``
-    (overlapping time ranges, as interleaving writers make, are normal and not reported).
+    A group whose bytes repeat one of the last ``window`` groups (same times, count and CRC, or
+    without a CRC the same messages) is a duplicated chunk: ``on_duplicate(group, original)``
+    (the original's :class:`Fingerprint`) and it is dropped. A group lying wholly before the
+    start of a group stored ahead of it is ``on_reorder(group, latest_start_ns)`` (overlapping
+    time ranges, as interleaving writers make, are normal and not reported).
+
+    Messages are held until no later group can precede them: before the earliest start of the
+    last ``window`` groups; with ``ordered`` (groups said to come in start-time order, as a
+    summary's chunk index sorts them) before the latest start, so about one chunk is held,
+    until a group starts before that (an index that lies): from then on the full window.
     """
     heap: list[tuple[int, int, Message]] = []
-    recent: deque[Group] = deque(maxlen=window)
+    recent: deque[Fingerprint] = deque(maxlen=window)
     serial = 0
     latest = None   # the latest group start so far
     for g in groups:
@@ -311,26 +348,31 @@ def time_ordered(groups: Iterable[Group], window: int = REORDER_WINDOW,
             if on_duplicate:
                 on_duplicate(g, dup)
             continue
-        if latest is not None and g.end_ns < latest and on_reorder:
-            on_reorder(g, latest)
+        if latest is not None and g.start_ns < latest:
+            ordered = False
+            if g.end_ns < latest and on_reorder:
+                on_reorder(g, latest)
         latest = g.start_ns if latest is None else max(latest, g.start_ns)
-        recent.append(g)
+        recent.append(fingerprint(g))
         for m in g.messages:
             heapq.heappush(heap, (m.log_time, serial, m))
             serial += 1
-        watermark = min(r.start_ns for r in recent)
+        watermark = latest if ordered else min(r.start_ns for r in recent)
         while heap and heap[0][0] < watermark:
             yield heapq.heappop(heap)[2]
     while heap:
         yield heapq.heappop(heap)[2]
 
 
-def _same(a: Group, b: Group) -> bool:
-    if len(a.messages) != len(b.messages) or a.start_ns != b.start_ns or a.end_ns != b.end_ns:
+def _same(r: Fingerprint, g: Group) -> bool:
+    """Whether group ``g`` repeats the group fingerprinted ``r`` (a CRC-less group and one with
+    a CRC are compared by their messages only when the earlier one had none)."""
+    if r.count != len(g.messages) or r.start_ns != g.start_ns or r.end_ns != g.end_ns:
         return False
-    if a.crc and b.crc:
-        return a.crc == b.crc
-    return a.messages == b.messages
+    if r.crc and g.crc:
+        return r.crc == g.crc
+    return bool(r.digest) and r.digest == _digest(g)
 
 
-__all__ = ["Group", "McapScan", "Message", "Problem", "REORDER_WINDOW", "time_ordered"]
+__all__ = ["Fingerprint", "Group", "McapScan", "Message", "Problem", "REORDER_WINDOW", "fingerprint",
+           "time_ordered"]

@@ -249,7 +249,8 @@ class McapSource(RecordingReader):
             else:   # the records planning read, then on: one pass over the file
                 scan, groups = head.take(self._scan_problem)
             unknown: set[int] = set()
-            for m in time_ordered(groups, on_reorder=self._reordered, on_duplicate=self._duplicate):
+            for m in time_ordered(groups, on_reorder=self._reordered, on_duplicate=self._duplicate,
+                                  ordered=head is None):
                 if m.log_time < first_ns or (hi_ns is not None and m.log_time >= hi_ns):
                     continue
                 ch = scan.channels.get(m.channel_id)
@@ -313,11 +314,14 @@ class McapSource(RecordingReader):
                 return out
         with _open(self.path) as f:   # more read than a head keeps: read again
             scan = McapScan(f)
-            self._first_rates(scan, self._indexed(scan) if head is None else scan.linear(), want, out)
+            indexed = head is None
+            self._first_rates(scan, self._indexed(scan) if indexed else scan.linear(), want, out,
+                              indexed)
         return out
 
-    def _first_rates(self, scan: McapScan, groups, want: set[str], out: dict[str, float]) -> None:
-        for m in time_ordered(groups):
+    def _first_rates(self, scan: McapScan, groups, want: set[str], out: dict[str, float],
+                     ordered: bool = False) -> None:
+        for m in time_ordered(groups, ordered=ordered):
             topic = scan.channels.get(m.channel_id, ("", 0))[0]
             if topic in want and topic not in out:
                 try:
