@@ -1,11 +1,14 @@
 """Damaged recordings: the source delivers exactly the trusted data and reports each problem."""
 
+import weakref
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from _damage import chunks, data_end, write
+from pipeline import mcap_scan
+from pipeline.mcap_scan import Group, Message, time_ordered
 from pipeline.mcap_source import McapSource
 
 DEMO = Path(__file__).resolve().parents[1] / "recordings" / "clearance_demo.mcap"
@@ -326,3 +329,78 @@ def test_checked_chunks_spanning_messages_are_views_with_the_same_samples(rec, m
         copied.setdefault(c.signal, []).append(c.samples.copy())
     for topic in ("/a", "/b"):
         assert np.array_equal(np.concatenate(copied[topic]), samples(got[topic]))
+
+
+class _Buffer(bytearray):
+    """A decompressed chunk that can be watched with a weak reference."""
+
+    __hash__ = object.__hash__
+
+
+def test_a_replay_holds_about_two_chunks_of_data(rec, monkeypatch):
+    """Memory flat in the recording's length: a finished file's pass keeps at most two
+    decompressed chunks alive (the one being merged and the next); duplicate detection none."""
+    d, x, data = rec
+    live = weakref.WeakSet()
+    real = mcap_scan.decompress
+
+    def watched(*args):
+        buf = _Buffer(real(*args))
+        live.add(buf)
+        return buf
+
+    monkeypatch.setattr(mcap_scan, "decompress", watched)
+    most, n = 0, 0
+    for _ in McapSource(d / "ok.mcap", chunk_ms=100):
+        most, n = max(most, len(live)), n + 1
+    assert n > 100 and len(chunks(data)) == 40
+    assert most <= 2
+
+
+def _group(offset, times, crc=0, tag=b"x"):
+    return Group(offset, [Message(t, 1, memoryview(tag + str(t).encode())) for t in times], crc)
+
+
+def _merged(groups, ordered):
+    reordered = []
+    out = [m.log_time for m in time_ordered(groups, ordered=ordered,
+                                            on_reorder=lambda g, t: reordered.append(g.offset))]
+    return out, reordered
+
+
+def test_groups_in_start_order_are_released_at_the_next_group():
+    """A chunk index's order: each group's messages go out before the group after next is read."""
+    groups = [_group(k, range(10 * k, 10 * k + 12)) for k in range(20)]   # overlapping by 2
+    taken = []
+
+    def feed():
+        for k, g in enumerate(groups):
+            taken.append(k)
+            yield g
+
+    late = [len(taken) - m.log_time // 10 for m in time_ordered(feed(), ordered=True)
+            if m.log_time < 190]
+    assert max(late) <= 2
+    every = sorted(m.log_time for g in groups for m in g.messages)
+    assert _merged(groups, True) == _merged(groups, False) == (every, [])
+
+
+def test_an_index_that_lies_about_a_chunks_start_falls_back_to_the_merge_window():
+    """Group 2 starts before group 1 though said to come in start order: from then on groups are
+    merged over the whole window, so group 4 (also displaced) still comes out in order."""
+    groups = [_group(0, range(0, 10)), _group(1, range(20, 30)), _group(2, range(15, 17)),
+              _group(3, range(30, 40)), _group(4, range(17, 19))]
+    out, reordered = _merged(groups, True)
+    assert out == sorted(out) and len(out) == 34
+    assert reordered == [2, 4] and _merged(groups, False) == (out, reordered)
+
+
+def test_duplicates_are_found_by_crc_or_without_one_by_their_messages():
+    dups = []
+    groups = [_group(0, range(10)), _group(1, range(10)),                    # no CRC, same bytes
+              _group(2, range(10), tag=b"y"),                                 # same times, other bytes
+              _group(3, range(10), crc=7, tag=b"w"),
+              _group(4, range(10), crc=7, tag=b"z"),                          # the same CRC
+              _group(5, range(10), crc=9)]               # a CRC, the messages of one without
+    out = list(time_ordered(groups, on_duplicate=lambda g, r: dups.append((g.offset, r.offset))))
+    assert dups == [(1, 0), (4, 3), (5, 0)] and len(out) == 30
