@@ -39,8 +39,8 @@ TORQUE = [
                       "return fine - (rings[(w_n + 1) % teeth].pattern"),)),
     Mutation("emf_correction_reversed", "the twist's oscillation from the vibration EMF applied "
              "with its sign turned (the fused correction subtracted, not added)", (
-                 Edit("stages/torque/twist.py", "d = weight * (a * u[k] + b * v - r) if ok else 0.0",
-                      "d = weight * (r - a * u[k] - b * v) if ok else 0.0"),)),
+                 Edit("stages/torque/twist.py", "d = weight * (a * uk + b * v - r) if ok else 0.0",
+                      "d = weight * (r - a * uk - b * v) if ok else 0.0"),)),
     Mutation("emf_fused_regardless", "the vibration EMF fused whether or not it agrees with the "
              "phase route (the coherence weight held at one)", (
                  Edit("stages/torque/twist.py", "weight = min(1.0, max(0.0, (rho - COHERENCE_OFF)",

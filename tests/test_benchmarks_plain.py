@@ -104,7 +104,7 @@ def test_stiffness_tracker_twist_and_torque(torque):
     fuse = SimpleNamespace(**{k: st.fuse[0][k] for k in st.fuse.dtype.names})
     assert fuse.fused and fuse.lag > 0   # the demo's EMF is fused
     smoother_start = batches(smoother, seen)[0][0].start
-    y = P.stiffness.twist_smoother(P.torque.fused_twist(teeth, rate, vt - vg, smoother_start, fuse), st.taps,
+    y = P.stiffness.twist_smoother(P.torque.fused_twist(teeth, rate, vt, vg, smoother_start, fuse), st.taps,
                                    int(st.cfg[0].ratio), MIN_WEIGHT)
     ref = _cat(seen, "/torque/twist")
     assert np.array_equal(np.isnan(y[:len(ref)]), np.isnan(ref)) and np.isfinite(ref).mean() > 0.9

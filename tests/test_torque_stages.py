@@ -138,6 +138,27 @@ def test_twist_smoother_takes_the_oscillation_from_a_coherent_emf():
     assert np.array_equal(noise, alone)
 
 
+def test_twist_smoother_learns_the_sensors_relative_polarity():
+    """The EMF split between the two sensors in antiphase, as eq. 9 puts one mode, or with one
+    sensor's leads the other way round (in phase): the smoother learns which and fuses alike.
+    With equal shares and the leads reversed, the difference of the two components is zero, so a
+    chain that assumed the polarity would fall back to the teeth alone."""
+    truth, teeth, rate, u = _twist_routes(np.random.default_rng(7), 20_000)
+
+    def smoothed(vg, vt):
+        st = TwistSmoother("/g", "/r", ("/vg", "/vt"), "/tw", cutoff_hz=180.0, output_rate_hz=1000.0,
+                           search_hz=SMOOTH_SEARCH)
+        ch = [[Chunk(k, 0, 10_000.0, v, "")] for k, v in (("/g", teeth), ("/r", rate), ("/vg", vg), ("/vt", vt))]
+        return np.concatenate([c.samples for c in run_stage(st, *ch)])
+
+    err = lambda y: np.median(np.abs(y[500:1900] / truth[::10][500:1900] - 1))   # noqa: E731
+    antiphase, reversed_leads = smoothed(-0.5 * u, 0.5 * u), smoothed(0.5 * u, 0.5 * u)
+    alone = smoothed(np.zeros_like(u), np.zeros_like(u))
+    assert err(antiphase) < 0.6 * err(alone), (err(antiphase), err(alone))
+    assert err(reversed_leads) < 0.6 * err(alone), (err(reversed_leads), err(alone))
+    assert abs(err(reversed_leads) / err(antiphase) - 1) < 0.1, (err(reversed_leads), err(antiphase))
+
+
 def _readings(rng, n, f=140.0, gap=None):
     """Synthetic route readings for the stiffness tracker: the gearbox route reads f ± 1 %,
     the others nothing (NaN), ``gap`` a range of samples where no route reads."""

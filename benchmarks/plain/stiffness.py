@@ -133,7 +133,7 @@ def twist(stage, seen):
     fuse = SimpleNamespace(**{k: st.fuse[0][k] for k in st.fuse.dtype.names})
 
     def run():
-        return twist_smoother(fused_twist(teeth, rate, vt - vg, batches(stage, seen)[0][0].start, fuse), st.taps, int(st.cfg[0].ratio), MIN_WEIGHT)
+        return twist_smoother(fused_twist(teeth, rate, vt, vg, batches(stage, seen)[0][0].start, fuse), st.taps, int(st.cfg[0].ratio), MIN_WEIGHT)
     return len(teeth), best_time(run, repeat=3, min_time=0.0)
 
 

@@ -170,16 +170,27 @@ def phase(stage, seen):
 
 # --- TwistSmoother's fusion -------------------------------------------------------------------
 
-def fused_twist(teeth, rate, u, start, fuse):
+def fused_twist(teeth, rate, turbine, gearbox, start, fuse):
     """The per-tooth twist with the EMF's oscillation (``twist.fuse_kernel``, all at once): the
-    decaying sums by lfilter, the gain, delay and coherence at the updates, K by sosfilt, the
-    correction ``lag`` samples back; the last ``lag`` samples uncorrected."""
-    from stages.torque.twist import COHERENCE_FULL, COHERENCE_OFF, FUSE_UPDATE
+    sensors' polarity from the decaying correlation at the updates, the decaying sums by lfilter,
+    the gain, delay and coherence at the updates, K by sosfilt, the correction ``lag`` samples
+    back; the last ``lag`` samples uncorrected."""
+    from stages.torque.twist import COHERENCE_FULL, COHERENCE_OFF, FUSE_UPDATE, POLARITY_CORR
 
-    v = np.diff(u, prepend=np.nan) * fuse.rate_hz
+    decay = lambda x: signal.lfilter([1.0], [1.0, -fuse.forget], x)   # noqa: E731
+    g = start + np.arange(len(turbine))
+    at = (g % FUSE_UPDATE == 0)
+    both = np.isfinite(turbine) & np.isfinite(gearbox)
+    tt, gg, tg = (decay(np.where(both, x, 0.0)) for x in (turbine * turbine, gearbox * gearbox, turbine * gearbox))
+    decided = at & (tt * gg > 0) & (np.abs(tg) >= POLARITY_CORR * np.sqrt(tt * gg))
+    last = np.maximum.accumulate(np.where(decided, np.arange(len(g)), -1))
+    after = np.where(last >= 0, np.where(tg[np.maximum(last, 0)] < 0, 1.0, -1.0), 1.0)
+    sign = np.concatenate([[1.0], after[:-1]])   # a sample uses the sign decided before it
+    u = turbine - sign * gearbox
+    u_prev = np.concatenate([[np.nan], turbine[:-1]]) - sign * np.concatenate([[np.nan], gearbox[:-1]])
+    v = (u - u_prev) * fuse.rate_hz
     ok = np.isfinite(rate) & np.isfinite(v)
     uu, vv, rr = (np.where(ok, x, 0.0) for x in (u, v, rate))
-    decay = lambda x: signal.lfilter([1.0], [1.0, -fuse.forget], x)   # noqa: E731
     s = [decay(p) for p in (uu * uu, uu * vv, vv * vv, uu * rr, vv * rr, rr * rr)]
     det = s[0] * s[2] - s[1] * s[1]
     seen = np.cumsum(ok)
@@ -189,8 +200,6 @@ def fused_twist(teeth, rate, u, start, fuse):
         weight = np.clip(((a * s[3] + b * s[4]) / s[5] - COHERENCE_OFF) / (COHERENCE_FULL - COHERENCE_OFF), 0, 1)
         weight = np.minimum(weight, (seen - fuse.warm) / fuse.warm)
     # updated on the global grid every FUSE_UPDATE samples, held between (a, b kept when unused)
-    g = start + np.arange(len(u))
-    at = (g % FUSE_UPDATE == 0)
     last_at = np.maximum.accumulate(np.where(at, np.arange(len(u)), -1))
     kept = np.maximum.accumulate(np.where(at & use, np.arange(len(u)), -1))
     pick = lambda x, k: np.where(k >= 0, x[np.maximum(k, 0)], 0.0)   # noqa: E731

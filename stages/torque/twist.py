@@ -4,10 +4,10 @@ vibration EMF where that carries it, low-passed with zero phase.
 The per-tooth twist on the vibration grid (``teeth.py``) holds the within-revolution twist and
 each tooth's noise, at the Cramér–Rao density of the carriers' noise. Where the sensors also
 carry the additive vibration EMF (eq. 14, each ∝ its end's torsional velocity; x̃1 = −J_T·Σi²/J_B·x̃2,
-eq. 9), the difference u of the two vibration components is the twist rate times a gain the rig
-does not state, through the vibration band B: the band the phase route puts on the twist's rate,
-r = B·dδα/dt. Every FUSE_UPDATE grid samples, over FUSE_MEMORY_S, r ≈ a·u + b·du/dt is regressed
-(the gain, and a delay for the two bands' low-passes, one at the input rate, one at the grid
+eq. 9), u = x̃_turbine − s·x̃_gearbox is the twist rate times a gain the rig does not state,
+through the vibration band B: the band the phase route puts on the twist's rate,
+r = B·dδα/dt (s below). Every FUSE_UPDATE grid samples, over FUSE_MEMORY_S, r ≈ a·u + b·du/dt
+is regressed (the gain, and a delay for the two bands' low-passes, one at the input rate, one at the grid
 rate; u carries little noise, so the fit is unbiased) with the share ρ of r it explains. The
 twist is δα(t − lag) + K·γ·(a·u + b·u' − r) with K = HP_x/(B's high-pass·s), a 4th-order
 high-pass at FUSE_CROSSOVER_HZ: above the crossover the EMF's twist replaces the teeth's, whose
@@ -21,6 +21,12 @@ declared ``delay``: the output at index k is emitted when grid sample k·R + hal
 arrived. Taps on unknown (NaN) samples are left out and the rest renormalised; with less than
 MIN_WEIGHT of the window known, the output is NaN. Torque M = c·δα then keeps the twist's
 bandwidth (eq. 17).
+
+The sensors' relative polarity s = ±1 is learnt from the data, not assumed: one mode puts the two
+components in antiphase (s = +1) unless one sensor's leads are the other way round (in phase,
+s = −1), and the u of the wrong s cancels the mode where the two gains times eq. 9's ratio are
+alike. s follows the sign of the components' correlation over FUSE_MEMORY_S wherever it is
+beyond ±POLARITY_CORR (+1 until then).
 """
 
 from __future__ import annotations
@@ -54,6 +60,8 @@ FUSE_TOP_PER_GRID = 0.04  # the EMF is fused while the vibration band's top (2·
 FUSE_SECTIONS = 2         # K as second-order sections
 FUSE_RING = 128           # the per-tooth twist's last grid samples, for the band's delay
 FUSE_UPDATE = 8           # gain, delay and weight updated every 8 grid samples (global grid)
+POLARITY_CORR = 0.5       # the sensors' relative polarity follows the vibration components'
+                          # correlation where it is beyond ±0.5 (one mode: near ±1)
 
 FUSE_SETTINGS = np.dtype((np.record, [
     ("sos", np.float64, (FUSE_SECTIONS, 6)),   # K = HP_x/(high-pass·s) at the grid rate
@@ -67,7 +75,10 @@ FUSE_SETTINGS = np.dtype((np.record, [
 FUSE_STATE = np.dtype((np.record, [
     ("z", np.float64, (FUSE_SECTIONS, 2)),     # K's section states
     ("sums", np.float64, (6,)),                # Σuu, Σuv, Σvv, Σur, Σvr, Σrr (v = du/dt), decaying
-    ("u_prev", np.float64),                    # the previous u (NaN: none)
+    ("t_prev", np.float64),                    # the previous turbine and gearbox components
+    ("g_prev", np.float64),                    # (NaN: none)
+    ("pol", np.float64, (3,)),                 # Σtt, Σgg, Σtg of the components, decaying
+    ("sign", np.float64),                      # s: +1 (antiphase) or −1 (one sensor reversed)
     ("a", np.float64),                         # the last update's gain (rad/s per V)
     ("b", np.float64),                         # its delay term (rad per V)
     ("weight", np.float64),                    # the EMF's weight, 0 … 1
@@ -121,7 +132,7 @@ def band_lag(search_hz: tuple[float, float], rate_hz: float) -> int:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def fuse_kernel(teeth, rate, u, start, settings, state):
+def fuse_kernel(teeth, rate, turbine, gearbox, start, settings, state):
     """The per-tooth twist with the EMF's oscillation above the crossover (module docstring),
     ``lag`` grid samples late: the correction at grid index g, delayed by the band's low-pass,
     meets the twist at g − lag.
@@ -130,8 +141,8 @@ def fuse_kernel(teeth, rate, u, start, settings, state):
     ----------
     teeth, rate : ndarray of float64
         The per-tooth twist (rad) and its band-passed rate (rad/s) on the grid.
-    u : ndarray of float64
-        The turbine's vibration component less the gearbox's, on the same samples (V).
+    turbine, gearbox : ndarray of float64
+        The two vibration components, on the same samples (V).
     start : int
         Grid index of the first samples.
     settings : ndarray of one FUSE_SETTINGS record
@@ -146,25 +157,37 @@ def fuse_kernel(teeth, rate, u, start, settings, state):
     cfg, st = settings[0], state[0]
     sos, forget, warm, fs, lag = cfg.sos, cfg.forget, cfg.warm, cfg.rate_hz, cfg.lag
     s = st.sums.copy()   # Σuu, Σuv, Σvv, Σur, Σvr, Σrr (v = du/dt), decaying
-    seen, u_prev, a, b, weight = st.seen, st.u_prev, st.a, st.b, st.weight
+    p = st.pol.copy()    # Σtt, Σgg, Σtg
+    seen, a, b, weight = st.seen, st.a, st.b, st.weight
+    t_prev, g_prev, sign = st.t_prev, st.g_prev, st.sign
     out = np.empty(len(teeth))
     for k in range(len(teeth)):
-        v = (u[k] - u_prev) * fs
-        u_prev = u[k]
+        t, g = turbine[k], gearbox[k]
+        uk = t - sign * g
+        v = (uk - (t_prev - sign * g_prev)) * fs
+        t_prev, g_prev = t, g
         r = rate[k]
         ok = r == r and v == v
         for q in range(6):
             s[q] *= forget
+        for q in range(3):
+            p[q] *= forget
+        if t == t and g == g:
+            p[0] += t * t
+            p[1] += g * g
+            p[2] += t * g
         if ok:
-            s[0] += u[k] * u[k]
-            s[1] += u[k] * v
+            s[0] += uk * uk
+            s[1] += uk * v
             s[2] += v * v
-            s[3] += u[k] * r
+            s[3] += uk * r
             s[4] += v * r
             s[5] += r * r
             seen += 1
         if (start + k) % FUSE_UPDATE == 0:   # r ≈ a·u + b·v: the gain and a delay, and the
             det = s[0] * s[2] - s[1] * s[1]  # share of r they explain
+            if p[0] * p[1] > 0.0 and abs(p[2]) >= POLARITY_CORR * math.sqrt(p[0] * p[1]):
+                sign = 1.0 if p[2] < 0.0 else -1.0
             weight = 0.0
             if cfg.fused != 0 and seen > warm and det > 0.0 and s[5] > 0.0:
                 a = (s[3] * s[2] - s[4] * s[1]) / det
@@ -172,14 +195,16 @@ def fuse_kernel(teeth, rate, u, start, settings, state):
                 rho = (a * s[3] + b * s[4]) / s[5]
                 weight = min(1.0, max(0.0, (rho - COHERENCE_OFF) / (COHERENCE_FULL - COHERENCE_OFF)),
                              (seen - warm) / warm)
-        d = weight * (a * u[k] + b * v - r) if ok else 0.0
+        d = weight * (a * uk + b * v - r) if ok else 0.0
         for q in range(FUSE_SECTIONS):
             d, st.z[q, 0], st.z[q, 1] = sos_section(sos[q, 0], sos[q, 1], sos[q, 2], sos[q, 4],
                                                     sos[q, 5], st.z[q, 0], st.z[q, 1], d)
         st.teeth[(start + k) % FUSE_RING] = teeth[k]
         out[k] = st.teeth[(start + k - lag) % FUSE_RING] + d
     st.sums[:] = s
-    st.seen, st.u_prev, st.a, st.b, st.weight = seen, u_prev, a, b, weight
+    st.pol[:] = p
+    st.seen, st.a, st.b, st.weight = seen, a, b, weight
+    st.t_prev, st.g_prev, st.sign = t_prev, g_prev, sign
     return out
 
 
@@ -287,7 +312,7 @@ class TwistSmoother(Stage):
 
     def _fresh(self) -> None:
         """The fusion afresh (at the start and after a gap): no tooth, no sums."""
-        self.fuse_state = state_record(FUSE_STATE, u_prev=np.nan).base
+        self.fuse_state = state_record(FUSE_STATE, t_prev=np.nan, g_prev=np.nan, sign=1.0).base
         self.fuse_state[0].teeth[:] = np.nan
 
     def _chunk(self, like: Chunk, first: int, y: np.ndarray) -> Chunk:
@@ -308,9 +333,9 @@ class TwistSmoother(Stage):
             st.next_out = -(-chunk.start // int(self.cfg[0].ratio))
         self.last, self.next_in = chunk, chunk.stop
         first = int(st.next_out)
-        u = np.subtract(turbine.samples, gearbox.samples, dtype=np.float64)
-        fused = fuse_kernel(np.asarray(chunk.samples, np.float64), np.asarray(rate.samples, np.float64),
-                            u, chunk.start, self.fuse, self.fuse_state)
+        f64 = lambda c: np.asarray(c.samples, np.float64)   # noqa: E731
+        fused = fuse_kernel(f64(chunk), f64(rate), f64(turbine), f64(gearbox), chunk.start, self.fuse,
+                            self.fuse_state)
         if st.first < 0:   # the stream starts here: nothing fused before
             self.fused_from = chunk.start
         lo = chunk.start - int(self.fuse[0].lag)
