@@ -322,7 +322,7 @@ def _digest(g: Group) -> bytes:
 
 
 def time_ordered(groups: Iterable[Group], window: int = REORDER_WINDOW,
-                 on_reorder: Callable[[Group, int], None] | None = None,
+                 on_reorder: Callable[[Group, int, bool], None] | None = None,
                  on_duplicate: Callable[[Group, Fingerprint], None] | None = None,
                  ordered: bool = False) -> Iterator[Message]:
     """Messages of ``groups`` in log-time order, for groups displaced by fewer than ``window``.
@@ -330,8 +330,10 @@ def time_ordered(groups: Iterable[Group], window: int = REORDER_WINDOW,
     A group whose bytes repeat one of the last ``window`` groups (same times, count and CRC, or
     without a CRC the same messages) is a duplicated chunk: ``on_duplicate(group, original)``
     (the original's :class:`Fingerprint`) and it is dropped. A group lying wholly before the
-    start of a group stored ahead of it is ``on_reorder(group, latest_start_ns)`` (overlapping
-    time ranges, as interleaving writers make, are normal and not reported).
+    start of a group stored ahead of it is ``on_reorder(group, latest_start_ns, late)`` (overlapping
+    time ranges, as interleaving writers make, are normal and not reported); ``late``: it starts
+    before messages already given out, so its messages come out of time order (displaced beyond
+    the window, or an index that lied on the ``ordered`` path); it is reported then too.
 
     Messages are held until no later group can precede them: before the earliest start of the
     last ``window`` groups; with ``ordered`` (groups said to come in start-time order, as a
@@ -342,6 +344,7 @@ def time_ordered(groups: Iterable[Group], window: int = REORDER_WINDOW,
     recent: deque[Fingerprint] = deque(maxlen=window)
     serial = 0
     latest = None   # the latest group start so far
+    given = None    # the log time of the last message given out
     for g in groups:
         dup = next((r for r in recent if _same(r, g)), None)
         if dup is not None:
@@ -350,8 +353,9 @@ def time_ordered(groups: Iterable[Group], window: int = REORDER_WINDOW,
             continue
         if latest is not None and g.start_ns < latest:
             ordered = False
-            if g.end_ns < latest and on_reorder:
-                on_reorder(g, latest)
+            late = given is not None and g.start_ns < given
+            if (g.end_ns < latest or late) and on_reorder:
+                on_reorder(g, latest, late)
         latest = g.start_ns if latest is None else max(latest, g.start_ns)
         recent.append(fingerprint(g))
         for m in g.messages:
@@ -359,6 +363,7 @@ def time_ordered(groups: Iterable[Group], window: int = REORDER_WINDOW,
             serial += 1
         watermark = latest if ordered else min(r.start_ns for r in recent)
         while heap and heap[0][0] < watermark:
+            given = heap[0][0]
             yield heapq.heappop(heap)[2]
     while heap:
         yield heapq.heappop(heap)[2]

@@ -207,10 +207,15 @@ class McapSource(RecordingReader):
         self._coalesce.add(p.kind, "", t, p.duration_ns, 0, lambda n, m, d, p=p: p.detail
                            if n == 1 else f"{n} damaged records over {d:.3f} s, the last: {p.detail}")
 
-    def _reordered(self, g, latest_ns: int) -> None:
-        self._coalesce.note("reordered", "", g.start_ns, f"the chunk at byte {g.offset} ends "
-                            f"{(latest_ns - g.end_ns) / NS_PER_S:.6f} s before data stored ahead of "
-                            "it begin: merged back into time order", g.end_ns - g.start_ns)
+    def _reordered(self, g, latest_ns: int, late: bool) -> None:
+        if late:
+            what = ("starts before data already read out (displaced beyond the reordering window, "
+                    "or the chunk index lies about its times): its messages come out of time order")
+        else:
+            what = (f"ends {(latest_ns - g.end_ns) / NS_PER_S:.6f} s before data stored ahead of it "
+                    "begin: merged back into time order")
+        self._coalesce.note("reordered", "", g.start_ns, f"the chunk at byte {g.offset} {what}",
+                            g.end_ns - g.start_ns)
 
     def _duplicate(self, g, original) -> None:
         self._coalesce.note("overlap", "", g.start_ns, f"the chunk at byte {g.offset} repeats the "

@@ -364,7 +364,7 @@ def _group(offset, times, crc=0, tag=b"x"):
 def _merged(groups, ordered):
     reordered = []
     out = [m.log_time for m in time_ordered(groups, ordered=ordered,
-                                            on_reorder=lambda g, t: reordered.append(g.offset))]
+                                            on_reorder=lambda g, t, late: reordered.append(g.offset))]
     return out, reordered
 
 
@@ -404,3 +404,15 @@ def test_duplicates_are_found_by_crc_or_without_one_by_their_messages():
               _group(5, range(10), crc=9)]               # a CRC, the messages of one without
     out = list(time_ordered(groups, on_duplicate=lambda g, r: dups.append((g.offset, r.offset))))
     assert dups == [(1, 0), (4, 3), (5, 0)] and len(out) == 30
+
+
+def test_a_chunk_starting_before_messages_given_out_is_reported_late_not_merged():
+    """On the ordered path group 2 (5-7) arrives after group 0 (0-9) went out: its messages come
+    out of time order and the report says so; the merge window still merges it back."""
+    groups = [_group(0, range(0, 10)), _group(1, range(20, 30)), _group(2, range(5, 8))]
+    for ordered, in_order, late in ((True, False, [True]), (False, True, [False])):
+        said = []
+        out = [m.log_time for m in time_ordered(groups, ordered=ordered,
+                                                on_reorder=lambda g, t, lt: said.append(lt))]
+        assert sorted(out) == sorted(m.log_time for g in groups for m in g.messages)
+        assert (out == sorted(out)) == in_order and said == late
