@@ -30,10 +30,12 @@ NAMES = {HEADER: "header", FOOTER: "footer", SCHEMA: "schema", CHANNEL: "channel
          MESSAGE: "message", CHUNK: "chunk", 0x07: "message index", 0x08: "chunk index",
          ATTACHMENT: "attachment", 0x0A: "attachment index", 0x0B: "statistics",
          METADATA: "metadata", 0x0D: "metadata index", 0x0E: "summary offset", DATA_END: "data end"}
-#: decompressed data are read in pieces of up to this size (a chunk of a bench file in one), never
-#: more than the chunk header's uncompressed size (plus one byte, to tell a longer stream): memory
-#: follows what the data really hold, whatever the compressed frame declares
-DECOMPRESS_PIECE = 1 << 26
+#: decompressed data are read in pieces of DECOMPRESS_RATIO times the compressed data (at least
+#: DECOMPRESS_PIECE), never more than the chunk header's uncompressed size (plus one byte, to tell
+#: a longer stream): an honest chunk in one read, while memory follows what the data really hold,
+#: whatever a damaged header or frame declares (the decompressors allocate a read's size first)
+DECOMPRESS_PIECE = 1 << 20
+DECOMPRESS_RATIO = 16   # bench data compress 1.1-3x; more is a bomb or damage
 
 
 class Damaged(Exception):
@@ -92,7 +94,8 @@ def decompress(compression: str, data: bytes, size: int) -> bytes:
         out = bytes(data)
     elif compression in ("zstd", "lz4"):
         try:
-            out = _capped(_reader(compression, bytes(data)), size + 1)
+            piece = max(DECOMPRESS_PIECE, DECOMPRESS_RATIO * len(data))
+            out = _capped(_reader(compression, bytes(data)), size + 1, piece)
         except Exception as e:  # each library has its own error types
             raise Damaged(f"{compression} data do not decompress ({e})") from None
     else:
@@ -123,11 +126,11 @@ def _reader(compression: str, data: bytes):
     return read
 
 
-def _capped(read, limit: int) -> bytes:
-    """At most ``limit`` bytes from ``read``, in pieces of :data:`DECOMPRESS_PIECE`."""
+def _capped(read, limit: int, piece_bytes: int) -> bytes:
+    """At most ``limit`` bytes from ``read``, in pieces of ``piece_bytes``."""
     pieces, n = [], 0
     while n < limit:
-        piece = read(min(DECOMPRESS_PIECE, limit - n))
+        piece = read(min(piece_bytes, limit - n))
         if not piece:
             break
         pieces.append(piece)

@@ -51,6 +51,10 @@ def peak_rss(argv, cwd) -> tuple[int, str, int]:
 def bombed(request, tmp_path_factory):
     data = DEMO.read_bytes()
     d = tmp_path_factory.mktemp("bomb")
+    # numba's cache warm first: compiling the kernels takes more memory than any replay (374 MB
+    # against 183 on a cold cache), and the bound is about the replay's
+    subprocess.run([sys.executable, "-m", "pipeline", "replay", DEMO, "--out", d / "warm.mcap", "--quiet",
+                    "--end", "0.5"], cwd=d, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     path = d / f"{request.param}_bomb.mcap"
     path.write_bytes(with_bomb(data, request.param, BOMB_BYTES))
     print(f"{path.name}: {path.stat().st_size / 1e6:.1f} MB on disk, a frame of {BOMB_BYTES >> 20} MiB")
