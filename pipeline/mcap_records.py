@@ -286,35 +286,34 @@ class ChunkedWriter:
         if not self._n:
             return
         self._chunks += 1
-        data = memoryview(self._buffer)[:self._size]
-        if self._compression == "lz4":
-            import lz4.frame
-            packed = lz4.frame.compress(data)
-        elif self._compression == "zstd":
-            import zstandard
-            packed = zstandard.compress(data)
-        else:
-            packed = data
-        comp = self._compression.encode()
-        chunk_offset = self._pos
-        self._out(_CHUNK.pack(CHUNK, 40 + len(comp) + len(packed), self._chunk_start,
-                              self._chunk_end, len(data), zlib.crc32(data))
-                  + struct.pack(f"<I{len(comp)}sQ", len(comp), comp, len(packed)))
-        self._out(packed)
-        chunk_length = self._pos - chunk_offset
-        offsets, pieces, at = {}, [], self._pos
-        for cid, entries in self._index.items():
-            offsets[cid] = at
-            pieces.append(struct.pack(f"<BQHI{len(entries)}Q", MESSAGE_INDEX, 6 + 8 * len(entries),
-                                      cid, 8 * len(entries), *entries))
-            at += len(pieces[-1])
-        self._out(b"".join(pieces))
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=self._chunk_start, message_end_time=self._chunk_end,
-            chunk_start_offset=chunk_offset, chunk_length=chunk_length,
-            message_index_offsets=offsets, message_index_length=at - chunk_offset - chunk_length,
-            compression=self._compression, compressed_size=len(packed), uncompressed_size=len(data)))
-        data.release()   # the buffer may grow again
+        with memoryview(self._buffer)[:self._size] as data:   # released: the buffer may grow again
+            if self._compression == "lz4":
+                import lz4.frame
+                packed = lz4.frame.compress(data)
+            elif self._compression == "zstd":
+                import zstandard
+                packed = zstandard.compress(data)
+            else:
+                packed = data
+            comp = self._compression.encode()
+            chunk_offset = self._pos
+            self._out(_CHUNK.pack(CHUNK, 40 + len(comp) + len(packed), self._chunk_start,
+                                  self._chunk_end, len(data), zlib.crc32(data))
+                      + struct.pack(f"<I{len(comp)}sQ", len(comp), comp, len(packed)))
+            self._out(packed)
+            chunk_length = self._pos - chunk_offset
+            offsets, pieces, at = {}, [], self._pos
+            for cid, entries in self._index.items():
+                offsets[cid] = at
+                pieces.append(struct.pack(f"<BQHI{len(entries)}Q", MESSAGE_INDEX, 6 + 8 * len(entries),
+                                          cid, 8 * len(entries), *entries))
+                at += len(pieces[-1])
+            self._out(b"".join(pieces))
+            self._chunk_indexes.append(ChunkIndex(
+                message_start_time=self._chunk_start, message_end_time=self._chunk_end,
+                chunk_start_offset=chunk_offset, chunk_length=chunk_length,
+                message_index_offsets=offsets, message_index_length=at - chunk_offset - chunk_length,
+                compression=self._compression, compressed_size=len(packed), uncompressed_size=len(data)))
         self._new_chunk()
 
     def flush(self) -> None:
