@@ -41,6 +41,7 @@ def test_a_torque_replay_loads_neither_rerun_nor_the_simulators(tmp_path):
     mods = loaded("replay", str(DEMO), "--end", "0.01", "--out", str(tmp_path / "r.mcap"), "--quiet")
     assert "numba" in mods and "mcap" in mods
     assert "scipy.signal" not in mods   # its filter designs were kept (pipeline.designs)
+    assert "scipy.linalg" not in mods   # numba asks for it at start-up (pipeline._numba_cache)
     heavy = {m.split(".")[0] for m in mods} & {"rerun", "matplotlib", "dask"}
     assert not heavy and not any(m.startswith("pipeline.sim") for m in mods), mods
 
@@ -50,7 +51,19 @@ def test_a_clearance_replay_imports_neither_scipy_interpolate_nor_optimize(tmp_p
     loaded(*argv)
     mods = loaded(*argv)
     assert "numba" in mods and "mcap" in mods
-    assert not {"scipy.interpolate", "scipy.optimize", "scipy.signal"} & mods, sorted(mods)
+    assert not {"scipy.interpolate", "scipy.optimize", "scipy.signal", "scipy.linalg"} & mods, sorted(mods)
+
+
+BLAS_KERNEL = """
+import pipeline, numpy as np
+from numba import njit
+print(njit(lambda a, b: np.dot(a, b))(np.arange(3.0), np.arange(3.0)))
+"""
+
+
+def test_a_kernel_using_blas_still_compiles_after_the_start_up_shortcut():
+    r = subprocess.run([sys.executable, "-c", BLAS_KERNEL], capture_output=True, text=True, timeout=300)
+    assert r.stdout.strip() == "5.0", r.stderr
 
 
 def test_a_kept_pchip_is_scipys_bit_for_bit(tmp_path, monkeypatch):
