@@ -76,17 +76,30 @@ QUALITY_STATE = np.dtype([
 
 
 @njit(cache=True, nogil=True)
-def quality_kernel(buf, n_finite, final, cfg, st, flags):
+def _full_scale(v, highest, lowest):
+    """Whether integer code ``v`` is a full-scale code that is also the extreme reached."""
+    for f in _FULL_HIGH:
+        if v == f and v == highest:
+            return True
+    for f in _FULL_LOW:
+        if v == f and v == lowest:
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def quality_kernel(buf, held, new, final, cfg, st, flags):
     """Flag the untrusted samples of one channel's stream, one pass over ``buf``.
 
     Parameters
     ----------
-    buf : ndarray of float
-        The samples held back by the last pass, then the new ones. NaN and ±Inf become NaN in
-        place.
-    n_finite : int
-        How many samples at the start of ``buf`` are known finite (checked by the last pass, or
-        all of them when the new ones are integer codes).
+    buf : ndarray of float, ``held + len(new)`` samples
+        The ``held`` samples held back by the last pass (checked, finite), then room for the
+        new ones, which are converted into it as they are checked; NaN and ±Inf become NaN.
+    held : int
+        How many samples at the start of ``buf`` were held back.
+    new : ndarray
+        The new samples (integer codes or floats).
     final : bool
         A gap or the end of the stream follows: release every sample (no run is held back).
     cfg : record of :data:`QUALITY_SETTINGS`
@@ -102,60 +115,61 @@ def quality_kernel(buf, n_finite, final, cfg, st, flags):
     int
         How many samples of ``buf`` may be released: all but a trailing run of identical values
         still shorter than ``cfg.flat_len`` (all of them if ``final``).
+
+    A run of identical values is counted as it grows (a run continues one released at the end
+    of the last pass, ``st.run_value``): at ``clip_run`` samples it is called clipped if its
+    value is the extreme reached (at full scale, for codes), at ``flat_len`` flat, from its
+    first sample on; most samples end a short run, and pass with no branch taken. (A pass
+    that ends on a NaN keeps ``st.run_value``: a long run that a NaN at a message's last sample
+    interrupts goes on counting after it, as the checks did when first written.)
     """
     n = len(buf)
-    for k in range(n_finite, n):
-        if not np.isfinite(buf[k]):
-            buf[k] = np.nan
-            flags[k] = NONFINITE
+    for k in range(len(new)):
+        buf[held + k] = new[k]
+        if not np.isfinite(buf[held + k]):
+            buf[held + k] = np.nan
+            flags[held + k] = NONFINITE
     flat_len, clip_run, integer = cfg.flat_len, cfg.clip_run, cfg.integer
     highest, lowest = st.highest, st.lowest
-    i = 0
-    while i < n:
-        v = buf[i]
-        j = i + 1
-        while j < n and buf[j] == v:
-            j += 1
-        if v != v:          # NaN: a run of its own, never held back
-            i = j
-            continue
-        total = j - i
-        if i == 0 and v == st.run_value:
-            total += st.run_length
-        if j == n and not final:
-            if total < flat_len:
-                st.run_value, st.run_length = np.nan, 0
-                st.highest, st.lowest = highest, lowest
-                return i
-            st.run_value, st.run_length = v, total
-        highest = max(highest, v)
-        lowest = min(lowest, v)
-        mark = 0
-        if total >= flat_len:
-            mark = FLAT
-        elif total >= clip_run:
-            if not integer:
-                if v == highest or v == lowest:
-                    mark = CLIPPED
-            else:
-                for f in _FULL_HIGH:
-                    if v == f and v == highest:
-                        mark = CLIPPED
-                for f in _FULL_LOW:
-                    if v == f and v == lowest:
-                        mark = CLIPPED
-        if mark:
-            flags[i:j] = mark
-        i = j
+    prev, run = st.run_value, st.run_length   # the run up to sample k, its value
+    clip = False                              # the run is called clipped
+    v = np.nan
+    for k in range(n):
+        v = buf[k]
+        run = run + 1 if v == prev else 1     # (never for NaN: each NaN is a run of its own)
+        highest = max(highest, v)             # (numba's max and min, like Python's, keep
+        lowest = min(lowest, v)               # the first argument when v is NaN)
+        prev = v
+        if run >= clip_run and v == v:
+            if run >= flat_len:
+                if run == flat_len:
+                    flags[k + 1 - run:k + 1] = FLAT
+                else:
+                    flags[k] = FLAT
+            elif run == clip_run:
+                if integer:
+                    clip = _full_scale(v, highest, lowest)
+                else:
+                    clip = v == highest or v == lowest
+                if clip:
+                    flags[k + 1 - run:k + 1] = CLIPPED
+            elif clip:
+                flags[k] = CLIPPED
+    if v == v and not final:   # the last run goes on: held back while shorter than flat_len
+        if run < flat_len:   # (the extremes count it already: it comes first in the next pass)
+            st.run_value, st.run_length = np.nan, 0
+            st.highest, st.lowest = highest, lowest
+            return n - run
+        st.run_value, st.run_length = v, run
     st.highest, st.lowest = highest, lowest
     return n
 
 
 @njit(cache=True, nogil=True)
-def _quality_of(buf, n_finite, final, cfg, st, flags):
+def _quality_of(buf, held, new, final, cfg, st, flags):
     # QualityCheck calls the kernel through this, with its records' one-element arrays: numba
     # takes an array argument in about half the time of a record (one call per message)
-    return quality_kernel(buf, n_finite, final, cfg[0], st[0], flags)
+    return quality_kernel(buf, held, new, final, cfg[0], st[0], flags)
 
 
 class QualityCheck:
@@ -208,10 +222,8 @@ class QualityCheck:
             self._spares = [self._buf, *self._spares][:SPARE_BUFFERS]
             self._buf, self._lo, self._hi = new, 0, h
         buf = self._buf[self._lo:self._hi + len(x)]
-        buf[h:] = x                               # converted as it is copied
         self._hi += len(x)
-        finite = len(buf) if x.dtype.kind in "iu" else h   # (integer codes are)
-        return self._run(buf, False, finite)
+        return self._run(buf, h, x, False)   # x converted into buf as it is checked
 
     def _another(self, n: int) -> np.ndarray:
         """A buffer of at least ``n`` samples: a spare one that no chunk views any more (its only
@@ -224,16 +236,17 @@ class QualityCheck:
 
     def flush(self) -> tuple[int, np.ndarray]:
         """Release what is held back (a gap or the end closes the last run)."""
-        out = self._run(self._buf[self._lo:self._hi], True, self._hi - self._lo)
+        out = self._run(self._buf[self._lo:self._hi], self._hi - self._lo, self._buf[:0], True)
         self.state["run_value"], self.state["run_length"] = np.nan, 0
         self.coalescer.flush(self.topic)
         return out
 
-    def _run(self, buf: np.ndarray, final: bool, finite: int) -> tuple[int, np.ndarray]:
-        """Check ``buf`` (its first ``finite`` samples known finite); release what may be."""
+    def _run(self, buf: np.ndarray, held: int, new: np.ndarray, final: bool) -> tuple[int, np.ndarray]:
+        """Check ``buf`` (its first ``held`` samples held back, then ``new`` copied into it);
+        release what may be."""
         base = self.held_start
         flags = np.zeros(len(buf), np.int8)
-        n = _quality_of(buf, finite, final, self._cfg, self._st, flags)
+        n = _quality_of(buf, held, new, final, self._cfg, self._st, flags)
         self._lo += n
         self.held_start = base + n
         out, flags = buf[:n], flags[:n]

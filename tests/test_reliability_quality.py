@@ -118,3 +118,100 @@ def _reference():
 
 
 REFERENCE = _reference()
+
+
+# -- the fused kernel against a plain run-by-run reference -------------------------------------
+
+def _plain_pass(buf, flags, final, flat_len, clip_run, integer, st):
+    """One pass of the checks as first written, run by run in plain Python (``buf`` converted,
+    non-finite samples already NaN and flagged): the number of samples released."""
+    from pipeline.quality import CLIPPED, FLAT, _FULL_HIGH, _FULL_LOW
+    n, i = len(buf), 0
+    highest, lowest = st["highest"], st["lowest"]
+    while i < n:
+        v, j = buf[i], i + 1
+        while j < n and buf[j] == v:
+            j += 1
+        if v != v:
+            i = j
+            continue
+        total = j - i + (st["run_length"] if i == 0 and v == st["run_value"] else 0)
+        if j == n and not final:
+            if total < flat_len:
+                st.update(run_value=np.nan, run_length=0, highest=highest, lowest=lowest)
+                return i
+            st.update(run_value=v, run_length=total)
+        highest, lowest = max(highest, v), min(lowest, v)
+        if total >= flat_len:
+            flags[i:j] = FLAT
+        elif total >= clip_run and (v in (_FULL_HIGH if v == highest else ()) or v in (_FULL_LOW if v == lowest else ())
+                                    if integer else v in (highest, lowest)):
+            flags[i:j] = CLIPPED
+        i = j
+    st.update(highest=highest, lowest=lowest)
+    return n
+
+
+def _plain_checks(messages, dtype, flat_len, clip_run):
+    """Every message's samples through :func:`_plain_pass`, held-back runs carried over; the
+    released samples with NaN for the untrusted ones, and their flags."""
+    from pipeline.quality import FLAT, NONFINITE
+    integer = np.dtype(dtype).kind == "i"
+    st = dict(run_value=np.nan, run_length=0, highest=-np.inf, lowest=np.inf)
+    held = np.empty(0, np.float64 if integer else dtype)
+    held_flags = np.empty(0, np.int8)
+    out, out_flags = [], []
+    for m in [*messages, None]:
+        new = np.empty(0, held.dtype) if m is None else m.astype(held.dtype)
+        f = np.zeros(len(new), np.int8)
+        f[~np.isfinite(new)] = NONFINITE
+        new[~np.isfinite(new)] = np.nan
+        buf, flags = np.concatenate([held, new]), np.concatenate([held_flags, f])
+        n = _plain_pass(buf, flags, m is None, flat_len, clip_run, integer, st)
+        buf[:n][flags[:n] >= FLAT] = np.nan
+        out.append(buf[:n]), out_flags.append(flags[:n])
+        held, held_flags = buf[n:], np.zeros(len(buf) - n, np.int8)
+    return np.concatenate(out), np.concatenate(out_flags)
+
+
+@pytest.mark.parametrize("dtype", [np.int32, np.float32, np.float64])
+@pytest.mark.parametrize("seed", range(6))
+def test_the_fused_kernel_marks_as_the_plain_checks(dtype, seed):
+    """Conversion, NaN/Inf, flat and clipped runs in one pass over each message, as the plain
+    run-by-run checks mark them: runs across message ends, held back and continued, at new
+    extremes and full scale, NaN and Inf at message ends after a flat run."""
+    from pipeline.quality import CLIPPED, FLAT, NONFINITE, QualityCheck, QualityConfig
+
+    class Counts(dict):   # the samples reported, per kind of problem
+        def add(self, kind, topic, t_ns, duration_ns, samples, text):
+            self[kind] = self.get(kind, 0) + samples
+
+        def flush(self, topic=None):
+            pass
+    rng = np.random.default_rng(seed)
+    n = 6000
+    x = np.round(100 + 2 * rng.standard_normal(n)).astype(np.float64)   # natural short repeats
+    for _ in range(40):   # runs of every length, at the extremes, at full scale, flat
+        a, k = rng.integers(0, n - 200), int(rng.choice([2, 3, 4, 7, 39, 40, 41, 120]))
+        x[a:a + k] = rng.choice([x.max() + rng.integers(0, 3), x.min(), 65535, 0, 101])
+    cuts = np.sort(rng.choice(np.arange(1, n), 60, replace=False))
+    if dtype != np.int32:
+        for c in cuts[::4]:    # non-finite samples, some at a message's last sample
+            x[c - 1 - rng.integers(0, 2)] = rng.choice([np.nan, np.inf, -np.inf])
+    messages = np.split(x.astype(dtype), cuts)
+    flat_len, clip_run = 40, 3
+    want, want_flags = _plain_checks(messages, dtype, flat_len, clip_run)
+    reported = Counts()
+    qc = QualityCheck("/t", 8000.0, np.dtype(dtype), 0, reported,
+                      QualityConfig(flat_s=0.0, flat_min_samples=flat_len, clip_run=clip_run))
+    got, start = [], 0
+    for m in messages:
+        got.append(qc.push(start, m)[1].copy())
+        start += len(m)
+    got.append(qc.flush()[1])
+    got = np.concatenate(got)
+    assert got.dtype == want.dtype and len(got) == n
+    assert np.array_equal(got, want, equal_nan=True)
+    kinds = {"nonfinite": NONFINITE, "flat": FLAT, "clipped": CLIPPED}
+    assert reported == {k: int(np.sum(want_flags == c)) for k, c in kinds.items() if np.any(want_flags == c)}
+    assert {"flat", "clipped"} <= reported.keys() and ("nonfinite" in reported) == (dtype != np.int32)
