@@ -183,7 +183,7 @@ class FollowSource(RecordingReader):
         (a damaged chunk is a ``corrupt`` problem and gives none)."""
         try:
             h = parse_chunk_header(body)
-            data = decompress(h.compression, body[h.data_pos:h.data_pos + h.data_len], h.size)
+            data = decompress(h.compression, memoryview(body)[h.data_pos:h.data_pos + h.data_len], h.size)
         except Damaged as e:
             self._problems.note("corrupt", "", self.position_ns, f"the chunk ending at byte "
                                 f"{self._offset} is damaged ({e}): its messages are skipped")

@@ -83,8 +83,9 @@ class Body:
         return out
 
 
-def decompress(compression: str, data: bytes, size: int) -> bytes:
-    """The ``size`` bytes of a chunk's ``data``, compressed with ``compression`` ("" for none).
+def decompress(compression: str, data, size: int) -> bytes:
+    """The ``size`` bytes of a chunk's ``data`` (bytes or a memoryview of them, read without a
+    copy), compressed with ``compression`` ("" for none).
 
     Streaming, with a cap: a frame that would give more than ``size`` bytes (a decompression
     bomb, or a damaged size) stops one byte past it, so memory never exceeds what an honest
@@ -95,7 +96,7 @@ def decompress(compression: str, data: bytes, size: int) -> bytes:
     elif compression in ("zstd", "lz4"):
         try:
             piece = max(DECOMPRESS_PIECE, DECOMPRESS_RATIO * len(data))
-            out = _capped(_reader(compression, bytes(data)), size + 1, piece)
+            out = _capped(_reader(compression, data), size + 1, piece)
         except Exception as e:  # each library has its own error types
             raise Damaged(f"{compression} data do not decompress ({e})") from None
     else:

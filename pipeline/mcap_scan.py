@@ -207,7 +207,7 @@ class McapScan:
         h = None
         try:
             h = parse_chunk_header(body)
-            data = decompress(h.compression, body[h.data_pos:h.data_pos + h.data_len], h.size)
+            data = decompress(h.compression, memoryview(body)[h.data_pos:h.data_pos + h.data_len], h.size)
             if h.crc and zlib.crc32(data) != h.crc:
                 raise Damaged("its CRC does not match")
             return self._chunk_records(data, pos, h.crc)
