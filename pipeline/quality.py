@@ -112,9 +112,11 @@ def quality_kernel(buf, held, new, final, cfg, st, flags):
 
     Returns
     -------
-    int
+    released : int
         How many samples of ``buf`` may be released: all but a trailing run of identical values
         still shorter than ``cfg.flat_len`` (all of them if ``final``).
+    first_flagged : int
+        The first sample flagged (``len(buf)`` if none): most passes flag nothing.
 
     A run of identical values is counted as it grows (a run continues one released at the end
     of the last pass, ``st.run_value``): at ``clip_run`` samples it is called clipped if its
@@ -124,11 +126,13 @@ def quality_kernel(buf, held, new, final, cfg, st, flags):
     interrupts goes on counting after it, as the checks did when first written.)
     """
     n = len(buf)
+    first = n
     for k in range(len(new)):
         buf[held + k] = new[k]
         if not np.isfinite(buf[held + k]):
             buf[held + k] = np.nan
             flags[held + k] = NONFINITE
+            first = min(first, held + k)
     flat_len, clip_run, integer = cfg.flat_len, cfg.clip_run, cfg.integer
     highest, lowest = st.highest, st.lowest
     prev, run = st.run_value, st.run_length   # the run up to sample k, its value
@@ -144,8 +148,10 @@ def quality_kernel(buf, held, new, final, cfg, st, flags):
             if run >= flat_len:
                 if run == flat_len:
                     flags[k + 1 - run:k + 1] = FLAT
+                    first = min(first, k + 1 - run)
                 else:
                     flags[k] = FLAT
+                    first = min(first, k)
             elif run == clip_run:
                 if integer:
                     clip = _full_scale(v, highest, lowest)
@@ -153,16 +159,17 @@ def quality_kernel(buf, held, new, final, cfg, st, flags):
                     clip = v == highest or v == lowest
                 if clip:
                     flags[k + 1 - run:k + 1] = CLIPPED
+                    first = min(first, k + 1 - run)
             elif clip:
                 flags[k] = CLIPPED
     if v == v and not final:   # the last run goes on: held back while shorter than flat_len
         if run < flat_len:   # (the extremes count it already: it comes first in the next pass)
             st.run_value, st.run_length = np.nan, 0
             st.highest, st.lowest = highest, lowest
-            return n - run
+            return n - run, first
         st.run_value, st.run_length = v, run
     st.highest, st.lowest = highest, lowest
-    return n
+    return n, first
 
 
 @njit(cache=True, nogil=True)
@@ -246,11 +253,11 @@ class QualityCheck:
         release what may be."""
         base = self.held_start
         flags = np.zeros(len(buf), np.int8)
-        n = _quality_of(buf, held, new, final, self._cfg, self._st, flags)
+        n, first = _quality_of(buf, held, new, final, self._cfg, self._st, flags)
         self._lo += n
         self.held_start = base + n
         out, flags = buf[:n], flags[:n]
-        if flags.any():
+        if first < n:
             for code, kind, what in ((NONFINITE, "nonfinite", "NaN/Inf"),
                                      (FLAT, "flat", "identical samples"),
                                      (CLIPPED, "clipped", "samples at the extreme value")):
