@@ -7,8 +7,8 @@
 - peak memory (VmHWM) of a replay of the first 2 s and of the whole recording;
 - start-up: ``python -X importtime`` of ``rotorscope --help``, the wall time of ``--help`` and
   of a replay of 0.01 s of each recording, numba's cache warm;
-- where the pipelined replay's time goes: CPU of the chains' thread and of the reading and
-  writing threads (in-process, ``time.thread_time``), the floor it sets on a 2-core machine.
+- where the pipelined replay's time goes: CPU of the chains' thread, of the reading thread and
+  of the writing thread (in-process, ``time.thread_time``), the floor it sets on a 2-core machine.
 
 Each figure says the host's load average when it was taken (the machine is shared).
 """
@@ -44,15 +44,27 @@ print(next(l.split()[1] for l in open("/proc/self/status") if l.startswith("VmHW
 """
 CPU_SCRIPT = """
 import resource, sys, time
+import pipeline.threads as T
 from pipeline.replay import replay
+used = {"read": 0.0, "write": 0.0}   # CPU of the reading and the writing threads, at their end
+def timed(cls, name):
+    run = cls._run
+    def _run(self):
+        try:
+            run(self)
+        finally:
+            used[name] += time.thread_time()
+    cls._run = _run
+timed(T.ReadAhead, "read"), timed(T.WriterThread, "write")
 replay(sys.argv[1], out=sys.argv[2], threads=int(sys.argv[3]), end_s=float(sys.argv[4]))
+used.update(read=0.0, write=0.0)
 t0, p0 = time.thread_time(), resource.getrusage(resource.RUSAGE_SELF)
 w0 = time.perf_counter()
 s = replay(sys.argv[1], out=sys.argv[2], threads=int(sys.argv[3]))
 p1 = resource.getrusage(resource.RUSAGE_SELF)
 main = time.thread_time() - t0
 total = (p1.ru_utime + p1.ru_stime) - (p0.ru_utime + p0.ru_stime)
-print(s.recording_s, main, total, time.perf_counter() - w0)
+print(s.recording_s, main, used["read"], used["write"], total, time.perf_counter() - w0)
 """
 
 AB_SCRIPT = """
@@ -108,11 +120,11 @@ def _peak_mb(rec: Path, out: Path, end_s: float | None) -> float:
 def _cpu_split(rec: Path, out: Path) -> str:
     r = subprocess.run([sys.executable, "-c", CPU_SCRIPT, str(rec), str(out), "2", str(HEAD_S)],
                        check=True, capture_output=True, text=True)
-    rec_s, main, total, wall = map(float, r.stdout.split())
-    return (f"pipelined, in-process: the chains' thread {main:.2f} s CPU, reading + writing threads "
-            f"{total - main:.2f} s, wall {wall:.2f} s for {rec_s:g} s of recording: on 2 free cores "
-            f"at most {rec_s / max(main, total - main, total / 2):.0f}x real time "
-            f"(single thread: {rec_s / total:.0f}x) [{load()}]")
+    rec_s, main, read, write, total, wall = map(float, r.stdout.split())
+    return (f"pipelined, in-process: the chains' thread {main:.2f} s CPU, the reading thread "
+            f"{read:.2f} s, the writing thread {write:.2f} s, wall {wall:.2f} s for {rec_s:g} s of "
+            f"recording: on 2 free cores at most {rec_s / max(main, read, write, total / 2):.0f}x "
+            f"real time (single thread: {rec_s / total:.0f}x) [{load()}]")
 
 
 def _imports(*args: str) -> dict[str, float]:
