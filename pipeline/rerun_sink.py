@@ -14,7 +14,9 @@ log on ``/diagnostics``; the layout is :func:`pipeline.blueprint.dashboards`.
 
 Display budget: a series faster than ``budget`` samples per second of recording is decimated to
 the minimum and the maximum of each bucket of ``2·rate/budget`` samples
-(:mod:`pipeline.decimation`); ``budget=0`` keeps every sample. A topic whose rows share instants
+(:mod:`pipeline.decimation`), and every line then leaves out the samples exactly collinear with
+their neighbours (steps: equal to the one before), which draw nothing more
+(:func:`pipeline.decimation.elide`); ``budget=0`` keeps every sample. A topic whose rows share instants
 (per-blade block means) is a table, not a time series: it is never decimated.
 """
 
@@ -31,7 +33,7 @@ from . import __version__
 from .blueprint import dashboards, to_blueprint
 from .chains import displays as registered_displays
 from .chunk import NS_PER_S, Chunk, EventChunk
-from .decimation import Series, grid_ns
+from .decimation import ELIDE_LINE, ELIDE_NONE, ELIDE_STEPS, Series, grid_ns
 from .diagnostics import DIAGNOSTICS_TOPIC
 from .display import BladeSplit, Guide
 from .errors import UserError
@@ -185,10 +187,12 @@ class RerunSink:
         s = self.series.get(entity)
         if s is not None:
             return s
-        bucket = 0
+        bucket, shape = 0, ELIDE_NONE
         if decimate and self.budget and rate_hz > self.budget:
             bucket = int(np.ceil(2.0 * rate_hz / self.budget))
-        s = self.series[entity] = Series(entity, rate_hz, bucket)
+        if self.budget and not points:   # lossless: the same line, fewer rows
+            shape = ELIDE_STEPS if self.style.is_steps(entity) else ELIDE_LINE
+        s = self.series[entity] = Series(entity, rate_hz, bucket, shape)
         self.entities.add(entity)
         self.rec.log(entity, self.style.archetype(self.rr, entity, rate_hz, points=points, colour=colour),
                      static=True)

@@ -72,6 +72,10 @@ class SeriesStyle:
                 break
         return " ".join(entity.strip("/").split("/"))
 
+    def is_steps(self, entity: str) -> bool:
+        """``entity`` is drawn as steps (``stepafter``), not as a line."""
+        return entity.rsplit("/", 1)[-1] in self.steps
+
     def archetype(self, rr, entity: str, rate_hz: float, *, points: bool, colour=None):
         """The static ``SeriesPoints``/``SeriesLines`` that styles ``entity`` (``colour``: its own)."""
         colour = colour or self.colour(entity)
@@ -81,7 +85,7 @@ class SeriesStyle:
         kw = {}
         if rate_hz >= MINMAX_AGGREGATION_HZ and rate_hz != NS_PER_S:
             kw["aggregation_policy"] = "minmax"
-        if entity.rsplit("/", 1)[-1] in self.steps:
+        if self.is_steps(entity):
             kw["interpolation_mode"] = "stepafter"
         width = TRUTH_WIDTH if entity.startswith(TRUTH_PREFIX) else LINE_WIDTH
         return rr.SeriesLines(names=label, colors=[colour], widths=[width], **kw)
