@@ -161,7 +161,8 @@ ELISION_SETTINGS = np.dtype([
 ])
 #: the samples an elision holds back until their right neighbour is known
 ELISION_STATE = np.dtype([
-    ("held", np.int64),          # 0: none; 1: the latest; 2: the latest and its left neighbour
+    ("held", np.int64),          # 0: none; 1: the latest; 2: it and its left neighbour; 3: the
+                                 # left neighbour only (the latest was sent at a live flush)
     ("prev_index", np.int64),    # the latest sample's left neighbour (already decided)
     ("last_index", np.int64),    # the latest sample, not yet decided
     ("prev", np.float64),
@@ -213,13 +214,15 @@ def _needless(shape, i0, v0, i1, v1, i2, v2):
 
 
 @njit(cache=True, nogil=True)
-def elide(idx, x, final, cfg, st, out_idx, out_val):
+def elide(idx, x, final, now, cfg, st, out_idx, out_val):
     """The samples of a series the drawn line needs, in time order.
 
     Each sample is decided once its right neighbour arrives (:func:`_needless`); the latest
     sample is held back in ``st`` until then, or until ``final``, which keeps it (the series'
     last sample). The first sample is always kept. So the output does not depend on how the
-    series is cut into calls.
+    series is cut into calls. ``now`` (a live viewer's flush) sends the latest sample too, so
+    that a flat line reaches the present; it is a true sample, so the line drawn is the same,
+    but where ``now`` falls changes what is sent.
 
     Parameters
     ----------
@@ -229,6 +232,8 @@ def elide(idx, x, final, cfg, st, out_idx, out_val):
         The samples.
     final : bool
         The series ends here: send the held sample.
+    now : bool
+        Send the held sample and keep it as the next one's left neighbour.
     cfg : record of :data:`ELISION_SETTINGS`
         ``cfg.shape``: :data:`ELIDE_LINE` or :data:`ELIDE_STEPS`.
     st : record of :data:`ELISION_STATE`
@@ -245,6 +250,8 @@ def elide(idx, x, final, cfg, st, out_idx, out_val):
     held, i0, v0, i1, v1 = st.held, st.prev_index, st.prev, st.last_index, st.last
     k = j = 0
     n = len(x)
+    if held == 3 and n:   # the latest was sent at a live flush: now the left neighbour
+        i1, v1, held, j = idx[0], x[0], 2, 1
     while held < 2 and j < n:   # the series' first samples: the first has no left neighbour
         if held == 1:
             out_idx[k], out_val[k] = i1, v1
@@ -258,9 +265,11 @@ def elide(idx, x, final, cfg, st, out_idx, out_val):
             out_idx[k], out_val[k] = i1, v1
             k += 1
         i0, v0, i1, v1 = i1, v1, i2, v2
-    if final and held:
+    if (final or now) and (held == 1 or held == 2):
         out_idx[k], out_val[k] = i1, v1
         k += 1
+        i0, v0, held = i1, v1, 3
+    if final:
         held = 0
     st.held, st.prev_index, st.prev, st.last_index, st.last = held, i0, v0, i1, v1
     return k
@@ -280,8 +289,8 @@ def _events_of(x, idx, cfg, st, out_idx, out_val):
 
 
 @njit(cache=True, nogil=True)
-def _elide_of(idx, x, final, cfg, st, out_idx, out_val):
-    return elide(idx, x, final, cfg[0], st[0], out_idx, out_val)
+def _elide_of(idx, x, final, now, cfg, st, out_idx, out_val):
+    return elide(idx, x, final, now, cfg[0], st[0], out_idx, out_val)
 
 
 @njit(cache=True, nogil=True)
@@ -373,17 +382,17 @@ class Series:
         k = _events_of(np.asarray(x, np.float64), np.asarray(idx, np.int64), self._cfg, self._st, oi, ov)
         self._keep(oi[:k], ov[:k])
 
-    def take(self, final: bool) -> tuple[np.ndarray, np.ndarray]:
+    def take(self, final: bool, now: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """(grid indices, float64 values) ready to send; ``final`` closes the open bucket and
-        sends the sample the elision holds back."""
+        sends the sample the elision holds back, ``now`` (a live flush) sends that sample too."""
         if final and self.bucket and self.state["open"]:
             oi, ov = self._out(1)
             k = _close_of(self._st, oi, ov)
             self._keep(oi[:k], ov[:k])
         idx, val = self._buffered()
-        if self.shape and (len(idx) or final):
+        if self.shape and (len(idx) or final or now):
             oi, ov = np.empty(len(idx) + 1, np.int64), np.empty(len(idx) + 1, np.float64)
-            k = _elide_of(idx, val, final, self._ecfg, self._est, oi, ov)
+            k = _elide_of(idx, val, final, now, self._ecfg, self._est, oi, ov)
             idx, val = oi[:k], ov[:k]
         return idx, val
 

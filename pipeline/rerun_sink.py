@@ -302,8 +302,8 @@ class RerunSink:
         """Send what is buffered (holding back buckets that may still grow unless ``final``)."""
         self._split_blades()
         spans: list[list[int] | None] = [None] * len(self._guides)
-        for s in self.series.values():
-            idx, val = s.take(final)
+        for s in self.series.values():   # a live viewer sees each line up to now
+            idx, val = s.take(final, now=self.live)
             if not len(idx):
                 continue
             ns = grid_ns(idx, s.rate_hz)

@@ -32,9 +32,9 @@ def signal(rng, n=20_000):
     return np.concatenate(parts)[:n]
 
 
-def send(x, starts, shape, cuts=(), flushes=(), bucket=0):
+def send(x, starts, shape, cuts=(), flushes=(), bucket=0, now=False):
     """What a Series sends of runs of ``x`` at grid indices ``starts`` (one per sample), cut
-    at ``cuts`` and taken at the cuts in ``flushes``."""
+    at ``cuts`` and taken at the cuts in ``flushes`` (``now``: as for a live viewer)."""
     s = Series("/s", 1000.0, bucket, shape)
     out = []
     edges = [0, *cuts, len(x)]
@@ -45,7 +45,9 @@ def send(x, starts, shape, cuts=(), flushes=(), bucket=0):
             if d > c:
                 s.add_run(int(starts[c]), x[c:d])
         if k in flushes:
-            out.append(s.take(False))
+            out.append(s.take(False, now))
+            if now and b > a:   # a live viewer sees the line up to the latest sample
+                assert out[-1][0][-1] == starts[b - 1]
     out.append(s.take(True))
     return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
 
@@ -118,6 +120,23 @@ def test_kept_step_samples_give_back_every_sample_step_after():
     held = kv[np.searchsorted(ki, idx, side="right") - 1]    # the value a step-after line shows
     assert np.array_equal(bits(held), bits(x))
     assert ki[-1] == idx[-1]
+
+
+@pytest.mark.parametrize("shape", [ELIDE_LINE, ELIDE_STEPS])
+def test_live_flushes_send_the_latest_sample_and_still_give_back_every_sample(shape):
+    rng = np.random.default_rng(8)
+    x = signal(rng, 6000)
+    idx = grid(rng, len(x))
+    cuts = sorted(set(rng.integers(1, len(x), 80).tolist()))
+    ki, kv = send(x, idx, shape, cuts, set(range(0, len(cuts) + 1, 2)), now=True)
+    assert np.all(np.diff(ki) > 0) and len(ki) < len(send(x, idx, ELIDE_NONE)[0])
+    if shape == ELIDE_LINE:
+        assert np.array_equal(bits(reconstruct_line(ki, kv, idx)), bits(x))
+    else:
+        assert np.array_equal(bits(kv[np.searchsorted(ki, idx, side="right") - 1]), bits(x))
+    flat = np.full(1000, 3.0)   # a flat line drawn up to each live flush, then to its end
+    ki, _ = send(flat, np.arange(1000), shape, [250, 500, 750], {0, 1, 2}, now=True)
+    assert ki.tolist() == [0, 249, 499, 749, 999]
 
 
 @pytest.mark.parametrize("x, kept", [
