@@ -16,7 +16,7 @@ Display budget: a series faster than ``budget`` samples per second of recording 
 the minimum and the maximum of each bucket of ``2·rate/budget`` samples
 (:mod:`pipeline.decimation`), and every line then leaves out the samples exactly collinear with
 their neighbours (steps: equal to the one before), which draw nothing more
-(:func:`pipeline.decimation.elide`); ``budget=0`` keeps every sample. A topic whose rows share instants
+(:func:`pipeline.elision.elide`); ``budget=0`` keeps every sample. A topic whose rows share instants
 (per-blade block means) is a table, not a time series: it is never decimated.
 """
 
@@ -33,7 +33,8 @@ from . import __version__
 from .blueprint import dashboards, to_blueprint
 from .chains import displays as registered_displays
 from .chunk import NS_PER_S, Chunk, EventChunk
-from .decimation import ELIDE_LINE, ELIDE_NONE, ELIDE_STEPS, Series, grid_ns
+from .decimation import Series, grid_ns
+from .elision import ELIDE_LINE, ELIDE_NONE, ELIDE_STEPS
 from .diagnostics import DIAGNOSTICS_TOPIC
 from .display import BladeSplit, Guide
 from .errors import UserError

@@ -1,4 +1,4 @@
-"""Lossless elision of the samples a drawn line does not need (pipeline.decimation.elide): the
+"""Lossless elision of the samples a drawn line does not need (pipeline.elision.elide): the
 same sent samples whatever the cuts and flushes, every original sample given back exactly by
 the kept ones (linear interpolation for lines, step-after for steps), and the cases that must
 be kept kept."""
@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from pipeline import Chunk, EventChunk
-from pipeline.decimation import ELIDE_LINE, ELIDE_NONE, ELIDE_STEPS, Series
+from pipeline.decimation import Series
+from pipeline.elision import ELIDE_LINE, ELIDE_NONE, ELIDE_STEPS
 
 
 def signal(rng, n=20_000):
