@@ -4,7 +4,10 @@ A series faster than the display budget is cut into buckets of ``bucket`` grid s
 (``index // bucket``, on the global grid, so buckets do not depend on chunking) and each bucket
 shows its minimum and maximum, in time order. The open bucket is carried in a state record, so
 a stream cut anywhere gives the same output. NaNs are ignored (a bucket of NaNs shows its first
-sample). :class:`Series` buffers one logged series between two sends of the rerun sink.
+sample).
+
+:class:`Series` buffers one logged series between two sends of the rerun sink, and leaves out
+what its drawn line does not need (:mod:`pipeline.elision`).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from . import _numba_cache  # noqa: F401  (before numba)
 from numba import njit
 
 from .chunk import NS_PER_S, indices_to_ns
+from .elision import ELIDE_NONE, ELISION_SETTINGS, ELISION_STATE, elide_of
 from .settings import settings_record, state_record
 
 #: a decimation's settings
@@ -196,19 +200,26 @@ class Series:
         The rate of the grid its indices are on (events: 1 GHz, index = ns since the origin).
     bucket : int
         Grid steps per min/max bucket; 0 keeps every sample.
+    shape : int
+        How the series is drawn: :data:`ELIDE_LINE` or :data:`ELIDE_STEPS` leave out what the
+        drawn line does not need (:func:`pipeline.elision.elide`, after the decimation); :data:`ELIDE_NONE`
+        sends every (decimated) sample.
     """
 
     entity: str
     rate_hz: float            # grid of the indices (events: 1 GHz, index = ns since origin)
     bucket: int               # grid steps per min/max bucket; 0 = keep every sample
+    shape: int = ELIDE_NONE   # how it is drawn: what elide may leave out
     idx: list = field(default_factory=list)   # index arrays; unbucketed runs: each run's start
     val: list = field(default_factory=list)
-    count: int = 0
+    count: int = 0            # samples buffered (before the elision)
 
     def __post_init__(self):
         self.settings = settings_record(DECIMATION_SETTINGS, bucket=self.bucket)
         self.state = state_record(BUCKET_STATE)
         self._cfg, self._st = self.settings.base, self.state.base   # their one-element arrays
+        self._ecfg = settings_record(ELISION_SETTINGS, shape=self.shape).base
+        self._est = state_record(ELISION_STATE).base
 
     def _out(self, buckets: int) -> tuple[np.ndarray, np.ndarray]:
         """Room for the extremes of ``buckets`` closed buckets (two each)."""
@@ -244,12 +255,22 @@ class Series:
         k = _events_of(np.asarray(x, np.float64), np.asarray(idx, np.int64), self._cfg, self._st, oi, ov)
         self._keep(oi[:k], ov[:k])
 
-    def take(self, final: bool) -> tuple[np.ndarray, np.ndarray]:
-        """(grid indices, float64 values) ready to send; ``final`` closes the open bucket."""
+    def take(self, final: bool, now: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(grid indices, float64 values) ready to send; ``final`` closes the open bucket and
+        sends the sample the elision holds back, ``now`` (a live flush) sends that sample too."""
         if final and self.bucket and self.state["open"]:
             oi, ov = self._out(1)
             k = _close_of(self._st, oi, ov)
             self._keep(oi[:k], ov[:k])
+        idx, val = self._buffered()
+        if self.shape and (len(idx) or final or now):
+            oi, ov = np.empty(len(idx) + 1, np.int64), np.empty(len(idx) + 1, np.float64)
+            k = elide_of(idx, val, final, now, self._ecfg, self._est, oi, ov)
+            idx, val = oi[:k], ov[:k]
+        return idx, val
+
+    def _buffered(self) -> tuple[np.ndarray, np.ndarray]:
+        """The buffered samples as (grid indices, float64 values); the buffer emptied."""
         if not self.count:
             return np.empty(0, np.int64), np.empty(0)
         if np.ndim(self.idx[0]) == 0:

@@ -14,7 +14,9 @@ log on ``/diagnostics``; the layout is :func:`pipeline.blueprint.dashboards`.
 
 Display budget: a series faster than ``budget`` samples per second of recording is decimated to
 the minimum and the maximum of each bucket of ``2·rate/budget`` samples
-(:mod:`pipeline.decimation`); ``budget=0`` keeps every sample. A topic whose rows share instants
+(:mod:`pipeline.decimation`), and every line then leaves out the samples exactly collinear with
+their neighbours (steps: equal to the one before), which draw nothing more
+(:func:`pipeline.elision.elide`); ``budget=0`` keeps every sample. A topic whose rows share instants
 (per-blade block means) is a table, not a time series: it is never decimated.
 """
 
@@ -32,6 +34,7 @@ from .blueprint import dashboards, to_blueprint
 from .chains import displays as registered_displays
 from .chunk import NS_PER_S, Chunk, EventChunk
 from .decimation import Series, grid_ns
+from .elision import ELIDE_LINE, ELIDE_NONE, ELIDE_STEPS
 from .diagnostics import DIAGNOSTICS_TOPIC
 from .display import BladeSplit, Guide
 from .errors import UserError
@@ -185,10 +188,12 @@ class RerunSink:
         s = self.series.get(entity)
         if s is not None:
             return s
-        bucket = 0
+        bucket, shape = 0, ELIDE_NONE
         if decimate and self.budget and rate_hz > self.budget:
             bucket = int(np.ceil(2.0 * rate_hz / self.budget))
-        s = self.series[entity] = Series(entity, rate_hz, bucket)
+        if self.budget and not points:   # lossless: the same line, fewer rows
+            shape = ELIDE_STEPS if self.style.is_steps(entity) else ELIDE_LINE
+        s = self.series[entity] = Series(entity, rate_hz, bucket, shape)
         self.entities.add(entity)
         self.rec.log(entity, self.style.archetype(self.rr, entity, rate_hz, points=points, colour=colour),
                      static=True)
@@ -298,8 +303,8 @@ class RerunSink:
         """Send what is buffered (holding back buckets that may still grow unless ``final``)."""
         self._split_blades()
         spans: list[list[int] | None] = [None] * len(self._guides)
-        for s in self.series.values():
-            idx, val = s.take(final)
+        for s in self.series.values():   # a live viewer sees each line up to now
+            idx, val = s.take(final, now=self.live)
             if not len(idx):
                 continue
             ns = grid_ns(idx, s.rate_hz)
