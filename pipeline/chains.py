@@ -16,6 +16,7 @@ from typing import Any, Callable, Iterator, Mapping
 
 from .display import ChainDisplay, Displays
 from .errors import UserError
+from .replay_options import DEFAULT_CHUNK_MS
 from .stage import Stage
 
 #: the packages whose ``CHAIN`` is registered, in the order their tables are documented
@@ -48,6 +49,9 @@ class ChainSpec:
     display: ChainDisplay | None = None              # what the chain shows in the rerun viewer
     #: lines for the end of a replay from the chain's stages after the run (valid shares, counts)
     summary: Callable[[list[Stage]], list[str]] | None = None
+    #: processing chunk of an offline replay, ms of recording: long enough to amortise the
+    #: per-chunk Python work, short enough that a chunk of the chain's inputs stays small
+    chunk_ms: float = DEFAULT_CHUNK_MS
 
 
 @functools.cache

@@ -97,9 +97,18 @@ def _check_start(plan: ReplayPlan, start_s: float, duration_s: float) -> None:
                         f"({duration_s:.3f} s)")
 
 
+def default_chunk_ms(plan: ReplayPlan, *, watched: bool = False) -> float:
+    """The processing chunk when none is asked for: the shortest of the chains' own
+    (``ChainSpec.chunk_ms``); :data:`DEFAULT_CHUNK_MS` when someone watches (``--realtime``,
+    ``--follow``) or no chain runs."""
+    if watched or not plan.chains:
+        return DEFAULT_CHUNK_MS
+    return min(chain.spec.chunk_ms for chain in plan.chains)
+
+
 def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None = None,
            out: str | Path | None = None, sinks: Iterable[Sink] = (), start_s: float | None = None,
-           end_s: float | None = None, chunk_ms: float | None = DEFAULT_CHUNK_MS, raw: bool = False,
+           end_s: float | None = None, chunk_ms: float | None = None, raw: bool = False,
            topics: Iterable[str] | None = None, command: str | None = None, quiet: bool = True,
            compression: str = "lz4", raw_sinks: Iterable[Sink] = (), realtime: bool = False,
            follow: bool = False, follow_timeout_s: float = FOLLOW_TIMEOUT_S,
@@ -109,7 +118,8 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
     ``recording`` is a :class:`~pipeline.plan.ReplayPlan`, or a recording's path, planned here
     with ``rig`` (:func:`pipeline.plan.plan_replay`). ``raw_sinks`` also receive the raw input
     signals and the recording's other signals (the rerun sink); ``realtime`` paces the replay
-    at recording speed; ``follow`` reads a recording that is still being written
+    at recording speed; ``chunk_ms`` is the processing chunk (default :func:`default_chunk_ms`);
+    ``follow`` reads a recording that is still being written
     (:class:`pipeline.follow.FollowSource`, until its footer or ``follow_timeout_s`` idle).
     Diagnostics go to ``stderr`` (default ``sys.stderr``) and to ``/diagnostics``. A signal
     stops the replay between two chunks with the results finished
@@ -123,6 +133,8 @@ def replay(recording: str | Path | ReplayPlan, *, rig: Rig | str | Path | None =
     if follow and (start_s is not None or end_s is not None):
         raise UserError("a followed recording is read whole: no --start/--end with --follow")
     plan = recording if isinstance(recording, ReplayPlan) else plan_replay(recording, rig)
+    if chunk_ms is None:
+        chunk_ms = default_chunk_ms(plan, watched=realtime or follow)
     built = [(chain, chain.build()) for chain in plan.chains]
     stages = [st for _, chain_stages in built for st in chain_stages]
     written = written_topics(plan, stages, raw)

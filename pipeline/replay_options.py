@@ -6,8 +6,10 @@ option error answer at once; the modules that use these defaults import them fro
 
 from __future__ import annotations
 
-#: processing chunk: larger amortises the per-chunk Python work (100 ms: 73x, 250 ms: 95x real
-#: time on a 20 s torque recording), smaller lowers the latency of live viewing; results are equal
+#: processing chunk of a watched replay (--realtime, --follow) and of a chain that names none:
+#: larger amortises the per-chunk Python work, smaller lowers the latency of live viewing and the
+#: memory a chunk takes; results are equal whatever the chunk. An offline replay takes the
+#: shortest ``ChainSpec.chunk_ms`` of its chains (:func:`pipeline.replay.default_chunk_ms`).
 DEFAULT_CHUNK_MS = 250.0
 #: how long to wait for a logger that stopped writing (its file no longer grows) before ending
 FOLLOW_TIMEOUT_S = 10.0

@@ -36,3 +36,29 @@ def test_chunking_does_not_change_results(recording, tmp_path):
         for topic, cols in ev1.items():
             for k, v in cols.items():
                 assert np.array_equal(ev[topic][k], v, equal_nan=True), f"{topic}.{k} differs at {ms} ms"
+
+
+def test_the_default_chunk_is_the_shortest_of_the_chains_own_and_short_when_watched():
+    from pipeline.chains import registered
+    from pipeline.plan import plan_replay
+    from pipeline.replay import DEFAULT_CHUNK_MS, default_chunk_ms
+
+    own = {spec.name: spec.chunk_ms for spec in registered()}
+    torque, clearance = (plan_replay(ROOT / "recordings" / f"{n}_demo.mcap") for n in ("torque", "clearance"))
+    assert default_chunk_ms(torque) == own["torque"] > DEFAULT_CHUNK_MS   # 2 × 100 kHz: a long chunk
+    assert default_chunk_ms(clearance) == own["clearance"] == DEFAULT_CHUNK_MS   # 1 MHz: a short one
+    assert default_chunk_ms(torque, watched=True) == DEFAULT_CHUNK_MS
+    both = torque.__class__(**{**torque.__dict__, "chains": torque.chains + clearance.chains})
+    assert default_chunk_ms(both) == min(own.values())
+
+
+def test_replay_help_says_each_chains_own_chunk(capsys):
+    from pipeline.chains import registered
+
+    try:
+        main(["replay", "--help"])
+    except SystemExit:
+        pass
+    text = " ".join(capsys.readouterr().out.split())
+    for spec in registered():
+        assert f"{spec.chunk_ms:g} for {spec.name}" in text, spec.name

@@ -19,6 +19,8 @@ GROUP = None
 HELP = "run every chain the rig describes over a recording (or a campaign of them)"
 #: the largest processing chunk (ms of recording): a chunk is held in memory whole
 MAX_CHUNK_MS = 10_000.0
+#: the chains' own chunks (``ChainSpec.chunk_ms``), said in ``--help`` without importing them
+CHAINS_CHUNK_MS = "1000 for torque, 250 for clearance"
 
 
 def add_arguments(p) -> None:
@@ -36,9 +38,10 @@ def add_arguments(p) -> None:
                    help="batch: replay on the Dask cluster at ADDRESS, one task per recording")
     p.add_argument("--start", type=options.seconds, metavar="S", help="start, seconds from the recording's start")
     p.add_argument("--end", type=options.duration, metavar="S", help="end, seconds from the recording's start")
-    p.add_argument("--chunk-ms", type=options.positive, default=DEFAULT_CHUNK_MS, metavar="MS",
-                   help=f"processing chunk in milliseconds of recording (default {DEFAULT_CHUNK_MS:g}, "
-                        f"at most {MAX_CHUNK_MS:g}); results do not depend on it")
+    p.add_argument("--chunk-ms", type=options.positive, metavar="MS",
+                   help=f"processing chunk in milliseconds of recording, at most {MAX_CHUNK_MS:g} "
+                        f"(default: the shortest of the chains' own, {CHAINS_CHUNK_MS}; "
+                        f"{DEFAULT_CHUNK_MS:g} with --realtime or --follow); results do not depend on it")
     p.add_argument("--topics", nargs="+", metavar="GLOB", help="write only the result topics that match")
     p.add_argument("--raw", action="store_true", help="also write the raw input signals")
     p.add_argument("--compression", choices=["none", "lz4", "zstd"], default="lz4",
@@ -101,7 +104,7 @@ def _check(args) -> None:
     from ..fanout import check_workers
     from ..rerun_options import check_arguments
 
-    if args.chunk_ms > MAX_CHUNK_MS:
+    if args.chunk_ms is not None and args.chunk_ms > MAX_CHUNK_MS:
         raise UserError(f"--chunk-ms must be at most {MAX_CHUNK_MS:g}, got {args.chunk_ms:g}")
     if args.start is not None and args.end is not None and args.end <= args.start:
         raise UserError(f"--end {args.end:g} is not after --start {args.start:g}")

@@ -50,4 +50,5 @@ CHAIN = ChainSpec(
                         f"{t.phase_offset_rad:.4f} rad, k_J {rig_inertia_factor(t):.4g} 1/(kg m^2)"),
     check=_check,
     calibrate=_calibrate,
-    summary=_summary)
+    summary=_summary,
+    chunk_ms=1000.0)   # 2 × 100 kHz: 0.8 MB a chunk; its ~50 topics' Python a chunk weighs less
