@@ -17,8 +17,11 @@ import queue
 import threading
 from typing import Iterator
 
-#: source chunks read ahead of the chains (each about a processing chunk of one channel)
+#: source chunks read ahead of the chains (each about a processing chunk of one channel) ...
 READ_AHEAD = 8
+#: ... holding at most this many bytes of samples (always at least one chunk): eight chunks of a
+#: 1 MHz channel (250 ms, float64 once checked) would hold 16 MB, and more the slower the chains
+READ_AHEAD_BYTES = 4 << 20
 #: calls to the results file's writer waiting to be made (each at most one message, <= 0.5 MB)
 WRITE_BEHIND = 8
 #: a sink's sends waiting (each holds arrays the sink has already made: the queue adds no copy)
@@ -54,7 +57,8 @@ class _End:
 
 
 class ReadAhead:
-    """``source`` iterated in a thread of its own, ``depth`` chunks ahead of the caller.
+    """``source`` iterated in a thread of its own, ``depth`` chunks ahead of the caller and at
+    most ``max_bytes`` of their samples ahead (a larger chunk alone).
 
     It stands for the source: its chunks, its :meth:`progress` and :meth:`seconds_read` as the
     source said them when it gave the chunk last yielded, its other attributes. The source's
@@ -63,11 +67,13 @@ class ReadAhead:
     :meth:`close` stops the thread (an interrupted replay) and waits for it.
     """
 
-    def __init__(self, source, depth: int = READ_AHEAD):
+    def __init__(self, source, depth: int = READ_AHEAD, max_bytes: int = READ_AHEAD_BYTES):
         self.source = source
         self._report, source.on_problem = source.on_problem, self._found
         self._queue: queue.Queue = queue.Queue(depth)
         self._stop = threading.Event()
+        self.max_bytes, self._bytes = max_bytes, 0   # the samples' bytes in the queue
+        self._room = threading.Condition()
         self._progress, self._seconds = 0.0, 0.0
         self._thread = threading.Thread(target=self._run, name="rotorscope-read", daemon=True)
         self._thread.start()
@@ -84,11 +90,22 @@ class ReadAhead:
     def _found(self, diagnostic) -> None:
         self._put(_Problem(diagnostic))
 
+    def _reserve(self, n: int) -> bool:
+        """Wait until ``n`` more bytes fit (or the queue holds none); False when stopped."""
+        with self._room:
+            while self._bytes and self._bytes + n > self.max_bytes:
+                if self._stop.is_set():
+                    return False
+                self._room.wait(POLL_S)
+            self._bytes += n
+        return True
+
     def _run(self) -> None:
         src = self.source
         try:
             for item in src:
-                if not self._put((item, src.progress(), src.seconds_read())):
+                n = _nbytes(item)
+                if not (self._reserve(n) and self._put((item, n, src.progress(), src.seconds_read()))):
                     return
         except BaseException as e:   # handed to the caller's thread, raised there
             self._put(_End(e))
@@ -116,12 +133,23 @@ class ReadAhead:
                     raise entry.error
                 return
             else:
-                item, self._progress, self._seconds = entry
+                item, n, self._progress, self._seconds = entry
+                with self._room:
+                    self._bytes -= n
+                    self._room.notify()
                 yield item
 
     def close(self) -> None:
         self._stop.set()
         self._thread.join()
+
+
+def _nbytes(item) -> int:
+    """The bytes of a chunk's samples or an event chunk's columns."""
+    samples = getattr(item, "samples", None)
+    if samples is not None:
+        return samples.nbytes
+    return sum(getattr(v, "nbytes", 0) for v in getattr(item, "fields", {}).values())
 
 
 class WriterThread:
@@ -218,4 +246,4 @@ class SinkThread(WriterThread):
             self.join()
 
 
-__all__ = ["READ_AHEAD", "ReadAhead", "SinkThread", "WRITE_BEHIND", "WriterThread", "available_cores"]
+__all__ = ["READ_AHEAD", "READ_AHEAD_BYTES", "ReadAhead", "SinkThread", "WRITE_BEHIND", "WriterThread", "available_cores"]

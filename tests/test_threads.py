@@ -2,10 +2,13 @@
 single-threaded replay, damaged input and problems included; errors cross the threads."""
 
 import shutil
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from pipeline import Chunk
 from pipeline.results import load
 from pipeline.replay import replay
 from pipeline.threads import ReadAhead, SinkThread, WriterThread
@@ -73,6 +76,38 @@ def test_read_ahead_keeps_problems_in_place_and_raises_what_the_source_raised():
             assert (ahead.progress(), ahead.seconds_read()) == (0.5, 1.5)
     assert seen == [x for k in range(40) for x in (f"before {k}", k)]
     assert ahead.position_ns == 7   # the source's other attributes
+
+
+class Blocks:
+    """A source of chunks of ``kb`` KiB each, noting how many it has given."""
+
+    def __init__(self, n, kb):
+        self.n, self.kb, self.given, self.on_problem = n, kb, 0, None
+
+    def __iter__(self):
+        for k in range(self.n):
+            self.given += 1
+            yield Chunk("/x", k * self.kb * 128, 1000.0, np.full(self.kb * 128, float(k)))
+
+    def progress(self):
+        return 0.0
+
+    def seconds_read(self):
+        return 0.0
+
+
+#: chunks of the source ahead of the chain: those queued (1 MiB of them, or one) and the one the
+#: reading thread holds while it waits for room
+@pytest.mark.parametrize("kb, most_ahead", [(256, 5), (1024, 2), (8192, 2)])
+def test_read_ahead_holds_at_most_its_bytes_however_slow_the_reader(kb, most_ahead):
+    src = Blocks(12, kb)
+    ahead = ReadAhead(src, depth=8, max_bytes=1 << 20)
+    got = []
+    for c in ahead:
+        time.sleep(0.02)   # a slow chain: the reading thread fills what it may
+        got.append(c.samples[0])
+        assert src.given - len(got) <= most_ahead, (src.given, len(got))
+    assert got == list(range(12))
 
 
 def test_an_unfinished_read_ahead_stops_its_thread():
