@@ -8,7 +8,8 @@ any moment leaves a file readable (linearly, see :mod:`pipeline.mcap_scan`) up t
 second or so; the header, the rig and the metadata are on disk from the start. Messages go into
 the file in log-time order: each waits until no topic being written can still give an earlier
 one (topics lag one another by the chains' latencies; an ``expect``-ed topic not begun yet, as a
-smoother's output, holds them back for up to ``STALE_S`` of recording). Problems found in the recording go to
+smoother's output, holds them back for up to ``STALE_S`` of recording beyond the longest chunk
+handed in: within a processing chunk the topics are handed in one after another). Problems found in the recording go to
 ``/diagnostics`` as JSON messages (:mod:`pipeline.diagnostics`). The rig and the command line
 travel in the file: the rig as the ``rig.toml`` attachment (its times are 0, so that the same
 data make the same file), the command as metadata. The file is locked while it is written
@@ -34,7 +35,8 @@ from .paths import open_output
 from .proto import BLADE_PASSAGES, FILE_DESCRIPTOR_SET, SAMPLE_CHUNK
 from .threads import WriterThread
 
-#: a topic not written for this long (recording time) no longer holds back the flushes
+#: a topic not written for this long (recording time, beyond the longest chunk handed in) no
+#: longer holds back the flushes
 STALE_S = 2.0
 #: a SampleChunk message holds at most this many samples, and at most this much recording: the
 #: second bounds what a killed replay loses
@@ -96,6 +98,7 @@ class McapSink:
         self._diagnostics: int | None = None
         self._synced_s: int | None = None   # whole seconds of recording on disk
         self.written_ns: int | None = None  # latest recording time handed to the writer
+        self._chunk_s = 0.0                 # the longest chunk of samples handed in (recording s)
         self._held: list[tuple[int, int, int, bytes, int]] = []   # messages waiting, by log time
         self._serial = 0
         meta = {"version": __version__}
@@ -118,6 +121,8 @@ class McapSink:
         b = self._buffers.get(item.signal)
         if b is not None and b.dtype is not None:   # the common case: more of a sample topic
             x = item.samples
+            if len(x) > self._chunk_s * item.rate_hz:
+                self._chunk_s = len(x) / item.rate_hz
             start, n = item.start, len(x)
             if (n and x.dtype == b.dtype and item.rate_hz == b.rate_hz and item.unit == b.unit
                     and item.origin_ns == b.origin_ns):
@@ -149,6 +154,7 @@ class McapSink:
             b = self._buffers[item.signal] = _Buffer(self._channel(item.signal, SAMPLE_CHUNK))
         if not len(item):
             return
+        self._chunk_s = max(self._chunk_s, len(item) / item.rate_hz)
         if self._first_ns is None:
             self._first_ns = item.t0_ns
         dtype = item.samples.dtype
@@ -191,7 +197,7 @@ class McapSink:
         """
         if self.written_ns is None:
             return None
-        stale = self.written_ns - STALE_S * NS_PER_S
+        stale = self._stale_ns()
         active = [e for b in self._sampled if (e := b.end_ns) is not None and e >= stale]
         return min(active) if active else self.written_ns
 
@@ -229,9 +235,15 @@ class McapSink:
         heapq.heappush(self._held, (log_time, self._serial, channel_id, data, sequence))
         self._serial += 1
 
+    def _stale_ns(self) -> float:
+        """A topic whose data end before this recording time has ended (or has not begun): the
+        latest time handed in, less ``STALE_S`` and the longest chunk (the skew between topics
+        within one processing chunk, which the sink is handed one topic after another)."""
+        return (self.written_ns or 0) - (STALE_S + self._chunk_s) * NS_PER_S
+
     def _watermark(self) -> int | None:
         """The log time up to which no topic being written can still give a message (None: any)."""
-        stale = (self.written_ns or 0) - STALE_S * NS_PER_S
+        stale = self._stale_ns()
         nexts = [n for b in self._buffers.values()
                  if (n := b.next_ns()) is not None and (b.end_ns or 0) >= stale]
         waiting = any((b := self._buffers.get(t)) is None or b.next_ns() is None for t in self.expect)

@@ -137,22 +137,27 @@ def test_results_open_in_rerun_mcap_importer(tmp_path):
 
 
 @pytest.mark.parametrize("start_s", [0.0, 5.0])
-def test_sink_waits_for_an_expected_topic_that_begins_late(tmp_path, start_s):
+@pytest.mark.parametrize("step", [100, 1000, 2500])
+def test_sink_waits_for_an_expected_topic_that_begins_late(tmp_path, start_s, step):
     """Passages (one message per chunk) and a topic whose first samples come 1.2 s of recording
-    late (a smoother's lag) go into the file in log-time order, also past the origin."""
-    rate, step, lag = 1000.0, 100, 1200
+    late (a smoother's lag) go into the file in log-time order, also past the origin, and also
+    when a processing chunk is long: within a chunk the fast topic is handed in first, a whole
+    chunk ahead of the late one's first samples."""
+    rate, lag = 1000.0, 1200
     k0 = round(start_s * rate)
-    x = np.zeros(3000)
-    with McapSink(tmp_path / "r.mcap", expect=["/p", "/b"]) as sink:
+    x = np.zeros(8000)
+    with McapSink(tmp_path / "r.mcap", expect=["/a", "/p", "/b"]) as sink:
         for k in range(0, len(x) + lag, step):
             if k < len(x):
+                sink.write(Chunk("/a", k0 + k, rate, x[k:k + step]))
                 sink.write(EventChunk("/p", {"index": np.array([k0 + k]), "blade": np.array([0], np.int32),
                                              "clearance_mm": np.array([1.0])}, rate, k0 + k + step))
-            if k >= lag:
-                sink.write(Chunk("/b", k0 + k - lag, rate, x[k - lag:k - lag + step]))
+            b0, b1 = max(0, k - lag), max(0, k + step - lag)   # /b: what the lag lets out
+            if b1 > b0:
+                sink.write(Chunk("/b", k0 + b0, rate, x[b0:b1]))
     with open(tmp_path / "r.mcap", "rb") as f:
         msgs = [(c.topic, m.log_time) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
-    assert {t for t, _ in msgs} == {"/p", "/b"}
+    assert {t for t, _ in msgs} == {"/a", "/p", "/b"}
     assert [t for _, t in msgs] == sorted(t for _, t in msgs)
 
 
