@@ -9,8 +9,9 @@ second or so; the header, the rig and the metadata are on disk from the start. M
 the file in log-time order: each waits until no topic being written can still give an earlier
 one (topics lag one another by the chains' latencies; an ``expect``-ed topic not begun yet, as a
 smoother's output, holds them back for up to ``STALE_S`` of recording beyond the longest chunk
-handed in: within a processing chunk the topics are handed in one after another). Problems found in the recording go to
-``/diagnostics`` as JSON messages (:mod:`pipeline.diagnostics`). The rig and the command line
+handed in: within a processing chunk the topics are handed in one after another). Problems
+found in the recording go to ``/diagnostics`` as JSON messages (:mod:`pipeline.diagnostics`).
+The rig and the command line
 travel in the file: the rig as the ``rig.toml`` attachment (its times are 0, so that the same
 data make the same file), the command as metadata. The file is locked while it is written
 (:func:`pipeline.paths.open_output`).
