@@ -236,11 +236,16 @@ class ChunkedWriter:
         return schema.id
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
-        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
+        channel_id = len(self._channels) + 1
+        self.add_channel(channel_id, topic, message_encoding, schema_id)
+        return channel_id
+
+    def add_channel(self, channel_id: int, topic: str, message_encoding: str, schema_id: int) -> None:
+        """A channel whose id the caller chose (unused so far), its record in the chunk in progress."""
+        channel = Channel(id=channel_id, topic=topic, message_encoding=message_encoding,
                           schema_id=schema_id, metadata={})
         self._channels.append(channel)
         self._in_chunk(channel)
-        return channel.id
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
                     sequence: int = 0) -> None:

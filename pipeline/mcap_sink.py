@@ -9,7 +9,11 @@ second or so; the header, the rig and the metadata are on disk from the start. M
 the file in log-time order: each waits until no topic being written can still give an earlier
 one (topics lag one another by the chains' latencies; an ``expect``-ed topic not begun yet, as a
 smoother's output, holds them back for up to ``STALE_S`` of recording beyond the longest chunk
-handed in: within a processing chunk the topics are handed in one after another). Problems
+handed in: within a processing chunk the topics are handed in one after another). The file's
+bytes do not depend on how the data were chunked: passages too go into messages of whole
+seconds, messages of equal log time are ordered by topic, a channel's id and record come with
+its first message, and each MCAP chunk holds whole seconds of log time (split at
+``CHUNK_BYTES``), written once no topic can still give a message in them. Problems
 found in the recording go to ``/diagnostics`` as JSON messages (:mod:`pipeline.diagnostics`).
 The rig and the command line
 travel in the file: the rig as the ``rig.toml`` attachment (its times are 0, so that the same
@@ -49,7 +53,8 @@ COMPRESSION = {"none": "", "lz4": "lz4", "zstd": "zstd"}
 
 @dataclass
 class _Buffer:
-    channel_id: int
+    """A sample topic's message in progress."""
+    topic: str
     parts: list = field(default_factory=list)
     start: int = 0
     count: int = 0
@@ -68,6 +73,23 @@ class _Buffer:
         if self.count:
             return index_to_ns(self.origin_ns, self.start, self.rate_hz)
         return self.end_ns
+
+
+@dataclass
+class _Passages:
+    """An event topic's message in progress: the passages of one whole second of log time."""
+    topic: str
+    parts: list = field(default_factory=list)   # column dicts, in time order
+    count: int = 0
+    t0_ns: int = 0              # log time of the message in progress (its first passage)
+    limit_ns: int = 0           # the whole second at which it ends
+    sequence: int = 0
+    end_ns: int | None = None   # every passage before this log time has been handed in
+    dtype = None                # not a sample topic: write() takes the general path
+
+    def next_ns(self) -> int | None:
+        """The earliest log time this topic can still write (None: nothing handed in yet)."""
+        return self.t0_ns if self.count else self.end_ns
 
 
 class McapSink:
@@ -94,14 +116,14 @@ class McapSink:
             SAMPLE_CHUNK: self._writer.register_schema(SAMPLE_CHUNK, "protobuf", FILE_DESCRIPTOR_SET),
             BLADE_PASSAGES: self._writer.register_schema(BLADE_PASSAGES, "protobuf", FILE_DESCRIPTOR_SET),
         }
-        self._buffers: dict[str, _Buffer] = {}
+        self._buffers: dict[str, _Buffer | _Passages] = {}
         self._sampled: list[_Buffer] = []   # the sample topics' buffers that have had samples
-        self._diagnostics: int | None = None
+        self._channels: dict[str, int] = {}   # topic: channel id, given at its first message
+        self._origin_ns: int | None = None    # recording time of sample index 0
         self._synced_s: int | None = None   # whole seconds of recording on disk
         self.written_ns: int | None = None  # latest recording time handed to the writer
         self._chunk_s = 0.0                 # the longest chunk of samples handed in (recording s)
-        self._held: list[tuple[int, int, int, bytes, int]] = []   # messages waiting, by log time
-        self._serial = 0
+        self._held: list[tuple[int, str, int, bytes]] = []   # waiting: (log time, topic, sequence, data)
         meta = {"version": __version__}
         if command:
             meta["command"] = command
@@ -115,8 +137,20 @@ class McapSink:
             self._writer = WriterThread(self._writer)
         self._closed = False
 
-    def _channel(self, topic: str, schema: str) -> int:
-        return self._writer.register_channel(topic, "protobuf", self._schema[schema])
+    def _channel(self, topic: str) -> int:
+        """The topic's channel id, registered (its record in the chunk in progress) at its first
+        message, so that ids and records do not depend on the order topics were handed in."""
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self._channels[topic] = len(self._channels) + 1
+            b = self._buffers.get(topic)
+            if topic == DIAGNOSTICS_TOPIC and b is None:
+                sid = self._writer.register_schema(DIAGNOSTIC_SCHEMA_NAME, "jsonschema", DIAGNOSTIC_SCHEMA)
+                self._writer.add_channel(cid, topic, "json", sid)
+            else:
+                schema = BLADE_PASSAGES if isinstance(b, _Passages) else SAMPLE_CHUNK
+                self._writer.add_channel(cid, topic, "protobuf", self._schema[schema])
+        return cid
 
     def write(self, item: Chunk | EventChunk) -> None:
         b = self._buffers.get(item.signal)
@@ -152,7 +186,7 @@ class McapSink:
             return
         b = self._buffers.get(item.signal)
         if b is None:
-            b = self._buffers[item.signal] = _Buffer(self._channel(item.signal, SAMPLE_CHUNK))
+            b = self._buffers[item.signal] = _Buffer(item.signal)
         if not len(item):
             return
         self._chunk_s = max(self._chunk_s, len(item) / item.rate_hz)
@@ -207,34 +241,29 @@ class McapSink:
         (:meth:`complete_ns`), and at the latest when the fastest is two seconds ahead of the disk.
         """
         self.written_ns = t_ns if self.written_ns is None else max(self.written_ns, t_ns)
+        if self._origin_ns is None:
+            self._origin_ns = origin_ns
         s = (self.complete_ns() - origin_ns) // NS_PER_S
         if self._synced_s is None:
             self._synced_s = s
         elif s > self._synced_s or (self.written_ns - origin_ns) // NS_PER_S > self._synced_s + 1:
             self._synced_s = max(s, self._synced_s + 1)
             self._release()
-            self._writer.flush()
 
     def write_diagnostic(self, d: Diagnostic, origin_ns: int | None) -> None:
         """One problem as a JSON message on ``/diagnostics`` (log time = the problem's start)."""
-        if self._diagnostics is None:
-            sid = self._writer.register_schema(DIAGNOSTIC_SCHEMA_NAME, "jsonschema", DIAGNOSTIC_SCHEMA)
-            self._diagnostics = self._writer.register_channel(DIAGNOSTICS_TOPIC, "json", sid)
-        t = max(0, d.t_ns)
-        self._hold(self._diagnostics, t, d.to_json(origin_ns), 0)
-        self._release()
+        self._hold(DIAGNOSTICS_TOPIC, max(0, d.t_ns), d.to_json(origin_ns), 0)
 
     def _flush(self, b: _Buffer) -> None:
         if not b.count:
             return
         t0 = index_to_ns(b.origin_ns, b.start, b.rate_hz)
-        self._hold(b.channel_id, t0, encode_sample_parts(t0, b.rate_hz, b.unit, b.parts), b.sequence)
+        self._hold(b.topic, t0, encode_sample_parts(t0, b.rate_hz, b.unit, b.parts), b.sequence)
         b.sequence += 1
         b.parts, b.count = [], 0
 
-    def _hold(self, channel_id: int, log_time: int, data: bytes, sequence: int) -> None:
-        heapq.heappush(self._held, (log_time, self._serial, channel_id, data, sequence))
-        self._serial += 1
+    def _hold(self, topic: str, log_time: int, data: bytes, sequence: int) -> None:
+        heapq.heappush(self._held, (log_time, topic, sequence, data))
 
     def _stale_ns(self) -> float:
         """A topic whose data end before this recording time has ended (or has not begun): the
@@ -255,30 +284,69 @@ class McapSink:
         return -1 if self._buffers else None   # topics registered but none has data yet: hold
 
     def _release(self, everything: bool = False) -> None:
-        """Write the held messages no topic being written can still precede: at each sync (a
-        whole second), at a diagnostic and at the end; not per message (the watermark's scan of
-        every topic cost more than the rest of the sink), which writes the same calls in the same
-        order, as the watermark never moves back."""
+        """Write the held messages of each whole second of log time that no topic being written
+        can still reach, and finish its MCAP chunk: at each sync and at the end; not per message
+        (the watermark's scan of every topic cost more than the rest of the sink). A second's
+        messages are all in hand when it is written, so what goes into each chunk, and in which
+        order, does not depend on when this runs. A topic that has ended (``STALE_S``) gives its
+        message in progress now, as its next one would come only at the end."""
+        stale = self._stale_ns()
+        for b in self._buffers.values():
+            if b.count and (b.end_ns or 0) < stale:
+                self._flush_any(b)
         upto = None if everything else self._watermark()
-        while self._held and (upto is None or self._held[0][0] <= upto):
-            t, _, cid, data, seq = heapq.heappop(self._held)
-            self._writer.add_message(cid, t, data, t, seq)
+        origin = self._origin_ns or 0
+        while self._held:
+            end = origin + ((self._held[0][0] - origin) // NS_PER_S + 1) * NS_PER_S
+            if upto is not None and end > upto:
+                return
+            while self._held and self._held[0][0] < end:
+                t, topic, seq, data = heapq.heappop(self._held)
+                self._writer.add_message(self._channel(topic), t, data, t, seq)
+            self._writer.flush()
 
     def _write_events(self, ev: EventChunk) -> None:
+        """Passages into messages of whole seconds of log time (at most ``max_samples`` each);
+        a message ends once the chunk's watermark ``stop`` passes its second."""
         b = self._buffers.get(ev.signal)
         if b is None:
-            b = self._buffers[ev.signal] = _Buffer(self._channel(ev.signal, BLADE_PASSAGES))
-        if not len(ev):
+            b = self._buffers[ev.signal] = _Passages(ev.signal)
+        stop_ns = index_to_ns(ev.origin_ns, ev.stop, ev.rate_hz)
+        n = len(ev)
+        if n:
+            cols = dict(ev.fields)
+            t = cols["t_ns"] = ev.t_ns
+            if self._first_ns is None:
+                self._first_ns = int(t[0])
+            if b.count and cols.keys() != b.parts[0].keys():   # other columns: another message
+                self._flush_passages(b)
+            i = 0
+            while i < n:
+                if not b.count:
+                    b.t0_ns = int(t[i])
+                    b.limit_ns = ev.origin_ns + ((b.t0_ns - ev.origin_ns) // NS_PER_S + 1) * NS_PER_S
+                j = min(int(np.searchsorted(t, b.limit_ns)), i + self.max_samples - b.count)
+                b.parts.append({k: v[i:j] for k, v in cols.items()})
+                b.count += j - i
+                i = j
+                if i < n or b.count == self.max_samples:
+                    self._flush_passages(b)
+        if b.count and stop_ns >= b.limit_ns:
+            self._flush_passages(b)
+        b.end_ns = max(stop_ns, int(t[-1]) + 1) if n else max(stop_ns, b.end_ns or stop_ns)
+        if n:
+            self._sync(int(t[-1]), ev.origin_ns)
+
+    def _flush_any(self, b: _Buffer | _Passages) -> None:
+        (self._flush_passages if isinstance(b, _Passages) else self._flush)(b)
+
+    def _flush_passages(self, b: _Passages) -> None:
+        if not b.count:
             return
-        cols = dict(ev.fields)
-        cols["t_ns"] = ev.t_ns
-        t0 = int(cols["t_ns"][0])
-        if self._first_ns is None:
-            self._first_ns = t0
-        self._hold(b.channel_id, t0, encode_passages(cols), b.sequence)
+        cols = {k: np.concatenate([p[k] for p in b.parts]) for k in b.parts[0]}
+        self._hold(b.topic, b.t0_ns, encode_passages(cols), b.sequence)
         b.sequence += 1
-        b.end_ns = int(cols["t_ns"][-1]) + 1
-        self._sync(int(cols["t_ns"][-1]), ev.origin_ns)
+        b.parts, b.count = [], 0
 
     def close(self) -> None:
         if self._closed:
@@ -286,8 +354,10 @@ class McapSink:
         self._closed = True
         try:
             for b in self._buffers.values():
-                self._flush(b)
+                self._flush_any(b)
             self._release(everything=True)
+            for topic in sorted(self._buffers):   # the topics handed in with no message
+                self._channel(topic)
             self._writer.finish()
         finally:
             if isinstance(self._writer, WriterThread):

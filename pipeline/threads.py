@@ -163,7 +163,7 @@ class WriterThread:
     """
 
     #: the mcap ``Writer``'s calls that return nothing and need not be waited for
-    BEHIND = frozenset({"add_message", "flush", "add_metadata", "add_attachment"})
+    BEHIND = frozenset({"add_message", "add_channel", "flush", "add_metadata", "add_attachment"})
 
     def __init__(self, writer, depth: int = WRITE_BEHIND, behind: frozenset = BEHIND):
         self._writer, self._behind = writer, behind

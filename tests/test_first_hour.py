@@ -42,8 +42,9 @@ def test_results_are_written_in_log_time_order(tmp_path, what):
     assert main(["replay", str(ROOT / "recordings" / f"{what}.mcap"), "--out", str(tmp_path / "r.mcap"),
                  "--quiet"]) == 0
     with open(tmp_path / "r.mcap", "rb") as f:
-        times = [m.log_time for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
-    assert len(times) > 25 and times == sorted(times)
+        msgs = [(c.topic, m.log_time) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+    times = [t for _, t in msgs]
+    assert len({topic for topic, _ in msgs}) > 10 and times == sorted(times)
 
 
 @pytest.mark.parametrize("what", ["torque_demo", "clearance_demo"])

@@ -161,6 +161,34 @@ def test_sink_waits_for_an_expected_topic_that_begins_late(tmp_path, start_s, st
     assert [t for _, t in msgs] == sorted(t for _, t in msgs)
 
 
+def _sink_file(path, cuts: list[int]) -> bytes:
+    """The same 3.5 s of samples and passages handed to a sink cut at ``cuts`` (sample indices,
+    the last one the end), passages before the samples in each piece as a chain's stage order."""
+    rate = 10_000.0
+    x = np.arange(35_000, dtype=np.float32)
+    events = np.arange(37, 35_000, 53)   # passage indices
+    with McapSink(path, expect=["/x", "/p"]) as sink:
+        for lo, hi in zip([0, *cuts[:-1]], cuts):
+            k = events[(events >= lo) & (events < hi)]
+            sink.write(EventChunk("/p", {"index": k, "blade": (k % 7).astype(np.int32),
+                                         "clearance_mm": k / 1e4}, rate, hi))
+            sink.write(Chunk("/x", lo, rate, x[lo:hi]))
+    return path.read_bytes()
+
+
+def test_sink_file_does_not_depend_on_the_chunking(tmp_path):
+    """Passages in messages of whole seconds, messages of a second in topic order, MCAP chunks of
+    whole seconds: the same bytes whatever the pieces the data came in."""
+    rng = np.random.default_rng(5)
+    one = _sink_file(tmp_path / "a.mcap", list(range(100, 35_001, 100)))
+    cuts = np.unique(np.r_[rng.integers(1, 35_000, 40), 35_000]).tolist()
+    assert _sink_file(tmp_path / "b.mcap", cuts) == one
+    assert _sink_file(tmp_path / "c.mcap", [35_000]) == one
+    with open(tmp_path / "a.mcap", "rb") as f:
+        passages = [m.log_time for _, c, m in make_reader(f).iter_messages() if c.topic == "/p"]
+    assert passages == [3_700_000, 1_000_100_000, 2_001_800_000, 3_003_500_000]   # first of each second
+
+
 def _writer_calls(seed: int) -> list[tuple[str, tuple]]:
     """A random sequence of the calls the sink makes to its writer."""
     rng = np.random.default_rng(seed)

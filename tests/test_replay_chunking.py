@@ -1,4 +1,5 @@
-"""Issue 2's acceptance: replays with --chunk-ms 1, 37 and 1000 are bit-identical on every topic."""
+"""Issue 2's acceptance: replays with --chunk-ms 1, 37 and 1000 are bit-identical on every topic,
+and the results files byte for byte."""
 
 from pathlib import Path
 
@@ -36,6 +37,20 @@ def test_chunking_does_not_change_results(recording, tmp_path):
         for topic, cols in ev1.items():
             for k, v in cols.items():
                 assert np.array_equal(ev[topic][k], v, equal_nan=True), f"{topic}.{k} differs at {ms} ms"
+
+
+@pytest.mark.parametrize("recording", RECORDINGS, ids=lambda p: p.stem)
+def test_chunking_does_not_change_a_byte_of_the_results_file(recording, tmp_path):
+    """The whole file, not only its contents: the same messages in the same MCAP chunks. In
+    process, as the command line travels in the file and would name the chunk."""
+    from pipeline.replay import replay
+
+    files = {}
+    for ms in (7, 250, 1000, 3000):
+        replay(recording, out=tmp_path / f"r{ms}.mcap", chunk_ms=ms, threads=1, quiet=True)
+        files[ms] = (tmp_path / f"r{ms}.mcap").read_bytes()
+    for ms in (250, 1000, 3000):
+        assert files[ms] == files[7], f"--chunk-ms {ms} and 7 give different files"
 
 
 def test_the_default_chunk_is_the_shortest_of_the_chains_own_and_short_when_watched():
