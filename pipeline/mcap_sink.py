@@ -120,7 +120,7 @@ class McapSink:
         self._sampled: list[_Buffer] = []   # the sample topics' buffers that have had samples
         self._channels: dict[str, int] = {}   # topic: channel id, given at its first message
         self._origin_ns: int | None = None    # recording time of sample index 0
-        self._synced_s: int | None = None   # whole seconds of recording on disk
+        self._synced_s: tuple[int, int] | None = None   # seconds complete, written: last release
         self.written_ns: int | None = None  # latest recording time handed to the writer
         self._chunk_s = 0.0                 # the longest chunk of samples handed in (recording s)
         self._held: list[tuple[int, str, int, bytes]] = []   # waiting: (log time, topic, sequence, data)
@@ -237,17 +237,20 @@ class McapSink:
         return min(active) if active else self.written_ns
 
     def _sync(self, t_ns: int, origin_ns: int) -> None:
-        """Put everything on disk each time the topics being written complete a whole second
-        (:meth:`complete_ns`), and at the latest when the fastest is two seconds ahead of the disk.
+        """Put on disk what can go (:meth:`_release`) each time the topics being written complete
+        a whole second (:meth:`complete_ns`) and each time the fastest passes one: the slowest
+        topics of a processing chunk are handed in after the fastest, so the second they complete
+        is often known only after the fastest has crossed into the next.
         """
         self.written_ns = t_ns if self.written_ns is None else max(self.written_ns, t_ns)
         if self._origin_ns is None:
             self._origin_ns = origin_ns
-        s = (self.complete_ns() - origin_ns) // NS_PER_S
+        seconds = ((self.complete_ns() - origin_ns) // NS_PER_S,
+                   (self.written_ns - origin_ns) // NS_PER_S)
         if self._synced_s is None:
-            self._synced_s = s
-        elif s > self._synced_s or (self.written_ns - origin_ns) // NS_PER_S > self._synced_s + 1:
-            self._synced_s = max(s, self._synced_s + 1)
+            self._synced_s = seconds
+        elif seconds[0] > self._synced_s[0] or seconds[1] > self._synced_s[1]:
+            self._synced_s = (max(seconds[0], self._synced_s[0]), seconds[1])
             self._release()
 
     def write_diagnostic(self, d: Diagnostic, origin_ns: int | None) -> None:
