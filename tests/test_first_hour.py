@@ -5,6 +5,7 @@ SIGTERM to --rerun-serve: test_reliability_signals.py; batch replay: test_batch_
 """
 
 import dataclasses
+import os
 import shutil
 import signal
 import socket
@@ -47,9 +48,17 @@ def test_results_are_written_in_log_time_order(tmp_path, what):
     assert len({topic for topic, _ in msgs}) > 10 and times == sorted(times)
 
 
+@pytest.mark.parametrize("numpy_simd", ["as found", "baseline"])
 @pytest.mark.parametrize("what", ["torque_demo", "clearance_demo"])
-def test_re_simulating_a_shipped_recording_gives_the_same_file(tmp_path, what):
-    """The command in the scenario's first line, run again, makes the shipped file byte for byte."""
+def test_re_simulating_a_shipped_recording_gives_the_same_file(tmp_path, what, numpy_simd):
+    """The command in the scenario's first line, run again, makes the shipped file byte for byte:
+    also with numpy's SIMD paths beyond its baseline switched off, whose float64 functions differ
+    from the C library's in the last bit where the CPU has them (AVX-512: another host)."""
+    from numpy._core import _multiarray_umath as npcore
+    env = dict(os.environ)
+    if numpy_simd == "baseline":
+        found = [f for f in npcore.__cpu_dispatch__ if npcore.__cpu_features__.get(f)]
+        env["NPY_DISABLE_CPU_FEATURES"] = " ".join(found)
     (tmp_path / "recordings").mkdir()
     scenario = ROOT / "recordings" / f"{what}.scenario.toml"
     shutil.copy(scenario, tmp_path / "recordings")
@@ -57,7 +66,7 @@ def test_re_simulating_a_shipped_recording_gives_the_same_file(tmp_path, what):
     args = first[first.index("rotorscope simulate"):].strip("`").split()[1:]
     assert args[:2] == ["simulate", what.split("_")[0]]
     r = subprocess.run([sys.executable, "-m", "pipeline", *args], cwd=tmp_path, capture_output=True,
-                       text=True, timeout=300)
+                       text=True, timeout=300, env=env)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "recordings" / f"{what}.mcap").read_bytes() == (ROOT / "recordings" / f"{what}.mcap").read_bytes()
 

@@ -39,6 +39,7 @@ from ..errors import UserError
 from ..rig import dump_rig
 from stages.clearance.response import reading_kernel, shift_kernel
 
+from . import libm
 from .eddy_sensor import EddySensor, rotor_inductance
 
 CAL_GRID_MM = np.round(np.arange(0.3, 3.0001, 0.05), 4)
@@ -183,7 +184,7 @@ def nominal_clearance(s: ClearanceScenario, t: np.ndarray) -> np.ndarray:
     """The rotor's nominal clearance (mm): the closing transient, or the calibration set-points."""
     t = np.asarray(t, float)
     if s.kind == "bench":
-        return s.clearance_end_mm + (s.clearance_start_mm - s.clearance_end_mm) * np.exp(-t / s.closing_tau_s)
+        return s.clearance_end_mm + (s.clearance_start_mm - s.clearance_end_mm) * libm.exp(-t / s.closing_tau_s)
     sp = np.asarray(s.setpoints_mm, float)
     k = np.clip((t // s.dwell_s).astype(np.int64), 0, len(sp) - 1)
     prev = sp[np.maximum(k - 1, 0)]
@@ -204,7 +205,7 @@ def sensor_temperature(s: ClearanceScenario, t: np.ndarray) -> np.ndarray:
     if s.kind == "calibration":
         return np.full(len(t), s.a_start)
     u = np.clip(np.asarray(t, float) / s.duration_s, 0.0, 1.0)
-    return s.a_start + (s.a_end - s.a_start) * 0.5 * (1 - np.cos(np.pi * u))
+    return s.a_start + (s.a_end - s.a_start) * 0.5 * (1 - libm.cos(np.pi * u))
 
 
 def passages(s: ClearanceScenario, rotor: Rotor) -> dict[str, np.ndarray]:

@@ -36,6 +36,8 @@ from numba import njit
 
 from stages.clearance.circuit import circuit_code, ideal_circuit_code
 
+from . import libm
+
 #: the field shapes s(u) of one blade, by name: their number in :meth:`EddySensor.shape`
 FIELDS = {"lorentz": 0, "gauss_lorentz": 1, "sech": 2}
 
@@ -91,7 +93,7 @@ class EddySensor:
         sh = self.shape()
         z, y = np.broadcast_arrays(np.asarray(z_mm, float), np.asarray(y_mm, float))
         u = z / (sh[2] + sh[3] * y)
-        return sh[0] * np.exp(-y / sh[1]) * field_shape(u * u, sh)
+        return sh[0] * libm.exp(-y / sh[1]) * field_shape(u * u, sh)
 
     def rotor_l(self, y_mm, pitch_mm: float, blades: int, position: str, *,
                 neighbours: bool = True, factor: float = 1.0, neighbour_factor: float | None = None):

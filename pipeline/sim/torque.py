@@ -24,6 +24,7 @@ from pipeline.rig import dump_rig
 from pipeline.settings import settings_record
 from stages.torque.model import amplitude_ratio, inertia_factor, stiffness  # the forward forms (eq. 9, 22)
 
+from . import libm
 from .torque_families import is_family, realise
 from .torque_physics import SENSOR, TRANSMISSION, _derivs, first_order_lowpass, integrate, sensor_signal
 
@@ -217,7 +218,7 @@ def simulate(s: TorqueScenario, out: str | Path) -> None:
             idx = np.arange(lo, lo + n)
             t = idx / fs
             ripple = first_order_lowpass(rng.standard_normal(n), alpha, lp_state) * ripple_scale
-            depth = s.ripple_modulation * 0.5 * (1 - np.cos(2 * math.pi * s.ripple_modulation_hz * t
+            depth = s.ripple_modulation * 0.5 * (1 - libm.cos(2 * math.pi * s.ripple_modulation_hz * t
                                                             + mod_phase))
             m_turb = _profile(s.torque_nm, t) + ripple * (1.0 - depth)
             stiff = c0 * _profile(s.stiffness_factor, t)
