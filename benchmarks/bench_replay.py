@@ -3,7 +3,8 @@
 - speed: the slope between a full replay of a long recording and one of its first 2 s (so that
   start-up and the first kernel loads cancel), every intermediate written to MCAP, medians of
   interleaved runs, single-threaded (``--threads 1``) and pipelined (the default);
-- ``--rerun FILE.rrd``: what it adds to the same slope;
+- ``--rerun FILE.rrd``: what it adds to the same slope, and what rerun's SDK alone costs for
+  the rows such a replay sends (the floor of that addition);
 - peak memory (VmHWM) of a replay of the first 2 s and of the whole recording;
 - start-up: ``python -X importtime`` of ``rotorscope --help``, the wall time of ``--help`` and
   of a replay of 0.01 s of each recording, numba's cache warm;
@@ -81,6 +82,47 @@ for _ in range(int(sys.argv[3])):
 print(s.recording_s, *(statistics.median(w) for w in walls.values()))
 """
 
+RERUN_FLOOR_SCRIPT = """
+import resource, statistics, sys, time
+from pathlib import Path
+from pipeline.plan import plan_replay
+from pipeline.replay import replay
+from pipeline.rerun_sink import RerunSink
+from pipeline.rerun_viewer import RerunTargets, open_recording
+rec, tmp, rounds = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3])
+plan = plan_replay(rec)
+def rrd(name):
+    return open_recording(RerunTargets(save=tmp / name))[0]
+def plain():
+    u0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
+    replay(plan, out=tmp / "plain.mcap")
+    u1 = resource.getrusage(resource.RUSAGE_SELF)
+    return time.perf_counter() - t0, u1.ru_utime + u1.ru_stime - u0.ru_utime - u0.ru_stime
+plain()
+walls, plain_cpu = zip(*[plain() for _ in range(rounds)])
+sink = RerunSink(rrd("capture.rrd"), plan=plan)
+sends, send = [], sink.rec.send_columns
+def kept(entity, indexes, columns):
+    sends.append((entity, indexes, columns))
+    return send(entity, indexes=indexes, columns=columns)
+sink.rec.send_columns = kept
+replay(plan, out=tmp / "capture.mcap", raw_sinks=[sink], threads=1)
+rows = sum(len(ix[0].ns) for _, ix, _ in sends)
+cpu, wall = [], []
+for _ in range(rounds):
+    r = rrd("floor.rrd")
+    u0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
+    for entity, ix, cols in sends:
+        r.send_columns(entity, indexes=ix, columns=cols)
+    r.flush(timeout_sec=60.0)
+    r.disconnect()
+    u1 = resource.getrusage(resource.RUSAGE_SELF)
+    wall.append(time.perf_counter() - t0)
+    cpu.append(u1.ru_utime + u1.ru_stime - u0.ru_utime - u0.ru_stime)
+print(plan.duration_s, statistics.median(walls), statistics.median(plain_cpu), rows, len(sends),
+      statistics.median(cpu), statistics.median(wall))
+"""
+
 
 def load() -> str:
     return "load " + " ".join(open("/proc/loadavg").read().split()[:3])
@@ -125,6 +167,23 @@ def _cpu_split(rec: Path, out: Path) -> str:
             f"{read:.2f} s, the writing thread {write:.2f} s, wall {wall:.2f} s for {rec_s:g} s of "
             f"recording: on 2 free cores at most {rec_s / max(main, read, write, total / 2):.0f}x "
             f"real time (single thread: {rec_s / total:.0f}x) [{load()}]")
+
+
+def _rerun_floor(rec: Path, tmp: Path) -> str:
+    """What rerun's SDK alone costs for the rows a ``--rerun FILE.rrd`` replay sends: the sink's
+    ``send_columns`` calls of one replay kept, then made again (the same entities, batches and
+    arrays) into a fresh .rrd with nothing else running; beside a plain pipelined replay's wall
+    in the same process. The floor of what ``--rerun`` adds, whatever the sink itself costs."""
+    r = subprocess.run([sys.executable, "-c", RERUN_FLOOR_SCRIPT, str(rec), str(tmp), str(ROUNDS)],
+                       check=True, capture_output=True, text=True)
+    rec_s, plain, plain_cpu, rows, calls, cpu, wall = map(float, r.stdout.split())
+    idle = max(0.0, 2 * plain - plain_cpu)   # core time a plain replay leaves on 2 cores
+    return (f"rerun's sends alone (the {rows / 1e6:.2f} M rows in {calls:.0f} `send_columns` of one "
+            f"--rerun replay, made again into a fresh .rrd): {cpu:.2f} s CPU ({1e9 * cpu / rows:.0f} ns "
+            f"a row), {wall:.2f} s wall = +{100 * wall / plain:.0f} % of a plain pipelined replay "
+            f"({plain:.2f} s wall, {plain_cpu:.2f} s CPU for {rec_s:g} s, medians of {ROUNDS}); fitted "
+            f"into the {idle:.2f} s of core time that replay leaves idle on 2 cores, rerun alone "
+            f"would still add +{100 * max(0.0, cpu - idle) / 2 / plain:.0f} % [{load()}]")
 
 
 def _imports(*args: str) -> dict[str, float]:
@@ -190,6 +249,7 @@ def run() -> tuple[list[Row], list[str]]:
         notes.append(f"{kind} ({dur:g} s): {x['1 thread']:.0f}x real time with --threads 1, "
                      f"{x['pipelined']:.0f}x pipelined; --rerun FILE.rrd adds "
                      f"{100 * (s['pipelined + --rerun'] / s['pipelined'] - 1):.0f} % [{load()}]")
+        notes.append(f"{kind}: " + _rerun_floor(rec, tmp))
         notes.append(f"{kind}: " + _in_process(rec, tmp / "ab.mcap"))
         notes.append(f"{kind}: " + _cpu_split(rec, tmp / "cpu.mcap"))
         head, full = _peak_mb(rec, tmp / "m.mcap", HEAD_S), _peak_mb(rec, tmp / "m.mcap", None)
