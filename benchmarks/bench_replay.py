@@ -3,8 +3,8 @@
 - speed: the slope between a full replay of a long recording and one of its first 2 s (so that
   start-up and the first kernel loads cancel), every intermediate written to MCAP, medians of
   interleaved runs, single-threaded (``--threads 1``) and pipelined (the default);
-- ``--rerun FILE.rrd``: what it adds to the same slope, and what rerun's SDK alone costs for
-  the rows such a replay sends (the floor of that addition);
+- ``--rerun FILE.rrd``: what it adds to the same slope and, steadier, to whole replays run in
+  one process, and what rerun's SDK alone costs for the rows such a replay sends;
 - peak memory (VmHWM) of a replay of the first 2 s and of the whole recording;
 - start-up: ``python -X importtime`` of ``rotorscope --help``, the wall time of ``--help`` and
   of a replay of 0.01 s of each recording, numba's cache warm;
@@ -80,6 +80,27 @@ for _ in range(int(sys.argv[3])):
         s = replay(sys.argv[1], out=sys.argv[2], threads=t)
         walls[t].append(time.perf_counter() - t0)
 print(s.recording_s, *(statistics.median(w) for w in walls.values()))
+"""
+
+RERUN_AB_SCRIPT = """
+import statistics, sys, time
+from pipeline.cli import main
+rec, tmp, rounds = sys.argv[1], sys.argv[2], int(sys.argv[3])
+variants = {"plain": [], "rerun": ["--rerun", tmp + "/ab.rrd"]}
+def run(extra):
+    t0 = time.perf_counter()
+    try:
+        main(["replay", rec, "--out", tmp + "/ab.mcap", "--quiet", *extra])
+    except SystemExit:
+        pass
+    return time.perf_counter() - t0
+for extra in variants.values():
+    run([*extra, "--end", "1"])
+walls = {k: [] for k in variants}
+for _ in range(rounds):
+    for k, extra in variants.items():
+        walls[k].append(run(extra))
+print(*(statistics.median(w) for w in walls.values()))
 """
 
 RERUN_FLOOR_SCRIPT = """
@@ -169,6 +190,17 @@ def _cpu_split(rec: Path, out: Path) -> str:
             f"real time (single thread: {rec_s / total:.0f}x) [{load()}]")
 
 
+def _rerun_in_process(rec: Path, tmp: Path) -> str:
+    """What ``--rerun FILE.rrd`` adds to a whole pipelined replay, the command's own code run in
+    one process (no start-up), plain and with rerun interleaved: steadier than the slope."""
+    n = 2 * ROUNDS + 1
+    r = subprocess.run([sys.executable, "-c", RERUN_AB_SCRIPT, str(rec), str(tmp), str(n)],
+                       check=True, capture_output=True, text=True)
+    plain, rerun = map(float, r.stdout.split())
+    return (f"in-process, medians of {n} interleaved: --rerun FILE.rrd adds {100 * (rerun / plain - 1):.0f} % "
+            f"({plain:.2f} -> {rerun:.2f} s) [{load()}]")
+
+
 def _rerun_floor(rec: Path, tmp: Path) -> str:
     """What rerun's SDK alone costs for the rows a ``--rerun FILE.rrd`` replay sends: the sink's
     ``send_columns`` calls of one replay kept, then made again (the same entities, batches and
@@ -249,6 +281,7 @@ def run() -> tuple[list[Row], list[str]]:
         notes.append(f"{kind} ({dur:g} s): {x['1 thread']:.0f}x real time with --threads 1, "
                      f"{x['pipelined']:.0f}x pipelined; --rerun FILE.rrd adds "
                      f"{100 * (s['pipelined + --rerun'] / s['pipelined'] - 1):.0f} % [{load()}]")
+        notes.append(f"{kind}: " + _rerun_in_process(rec, tmp))
         notes.append(f"{kind}: " + _rerun_floor(rec, tmp))
         notes.append(f"{kind}: " + _in_process(rec, tmp / "ab.mcap"))
         notes.append(f"{kind}: " + _cpu_split(rec, tmp / "cpu.mcap"))
