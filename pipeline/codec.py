@@ -17,7 +17,8 @@ import numpy as np
 from . import _numba_cache  # noqa: F401  (before numba)
 from numba import njit
 
-from .proto import PASSAGE_FIELDS, BladePassagesMsg, SampleChunkMsg
+from . import proto
+from .proto import PASSAGE_FIELDS
 
 
 class CodecError(ValueError):
@@ -160,7 +161,7 @@ def decode_samples(data: bytes) -> Samples:
 
 
 def _decode_samples_runtime(data: bytes) -> Samples:
-    m = SampleChunkMsg()
+    m = proto.SampleChunkMsg()   # protobuf, imported at the first message that needs it
     try:
         m.ParseFromString(data)
     except Exception as e:  # protobuf's DecodeError
@@ -259,7 +260,7 @@ def decode_passages(data: bytes) -> dict[str, np.ndarray]:
 
 
 def _decode_passages_runtime(data: bytes) -> dict[str, np.ndarray]:
-    m = BladePassagesMsg()
+    m = proto.BladePassagesMsg()
     try:
         m.ParseFromString(data)
     except Exception as e:

@@ -106,3 +106,11 @@ def test_flags_are_field_8_and_older_messages_still_decode():
     assert back["flags"].dtype == np.uint32 and back["flags"].tolist() == cols["flags"].tolist()
     old = BladePassagesMsg(t_ns=[5], clearance_mm=[0.9]).SerializeToString()
     assert set(decode_passages(old)) == {"t_ns", "clearance_mm"}
+
+
+def test_the_kept_descriptor_is_the_one_protobuf_builds():
+    """pipeline.proto keeps the FileDescriptorSet as bytes (no protobuf import at start-up): the
+    same bytes as protobuf serializes from the message definitions."""
+    from pipeline.proto import FILE_DESCRIPTOR_SET
+    from pipeline.proto.runtime import FILE_DESCRIPTOR_SET as built
+    assert FILE_DESCRIPTOR_SET == built

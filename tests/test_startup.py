@@ -20,7 +20,7 @@ import sys
 from pipeline.cli import main
 code = main(sys.argv[1:])
 print("LOADED", " ".join(sorted(m for m in sys.modules if m.split(".")[0] in {"numpy", "numba", "scipy",
-      "mcap", "rerun", "matplotlib", "dask"} or m.startswith("pipeline.sim"))))
+      "mcap", "rerun", "matplotlib", "dask", "google"} or m.startswith("pipeline.sim"))))
 """
 
 
@@ -42,6 +42,7 @@ def test_a_torque_replay_loads_neither_rerun_nor_the_simulators(tmp_path):
     assert "numba" in mods and "mcap" in mods
     assert "scipy.signal" not in mods   # its filter designs were kept (pipeline.designs)
     assert "scipy.linalg" not in mods   # numba asks for it at start-up (pipeline._numba_cache)
+    assert "google.protobuf" not in mods   # the descriptor is kept as bytes (pipeline.proto)
     heavy = {m.split(".")[0] for m in mods} & {"rerun", "matplotlib", "dask"}
     assert not heavy and not any(m.startswith("pipeline.sim") for m in mods), mods
 
@@ -51,7 +52,8 @@ def test_a_clearance_replay_imports_neither_scipy_interpolate_nor_optimize(tmp_p
     loaded(*argv)
     mods = loaded(*argv)
     assert "numba" in mods and "mcap" in mods
-    assert not {"scipy.interpolate", "scipy.optimize", "scipy.signal", "scipy.linalg"} & mods, sorted(mods)
+    assert not {"scipy.interpolate", "scipy.optimize", "scipy.signal", "scipy.linalg", "google.protobuf"} & mods, \
+        sorted(mods)
 
 
 BLAS_KERNEL = """

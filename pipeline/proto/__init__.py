@@ -1,64 +1,36 @@
-"""The contract's protobuf messages, built from a descriptor (no generated code, no protoc).
+"""The contract's protobuf messages: their names, the passages' columns and the descriptor.
 
 :data:`FILE_DESCRIPTOR_SET` is the serialized ``FileDescriptorSet`` of ``rotorscope/bench.proto``
-(the text beside this module) that recordings carry as their channels' schema data;
-:data:`SampleChunkMsg` and :data:`BladePassagesMsg` are the protobuf runtime classes.
+(the text beside this module) that recordings carry as their channels' schema data, kept here as
+bytes so that a replay does not import protobuf (30-40 ms); :mod:`pipeline.proto.runtime` builds
+it with protobuf (``tests/test_codec.py`` compares the two). :data:`SampleChunkMsg` and
+:data:`BladePassagesMsg`, the protobuf runtime classes, come from there on first use.
 """
-
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-
-F = descriptor_pb2.FieldDescriptorProto
 
 SAMPLE_CHUNK = "rotorscope.SampleChunk"
 BLADE_PASSAGES = "rotorscope.BladePassages"
 
-# (name, number, type, repeated) in the order of bench.proto
-_MESSAGES = {
-    "SampleChunk": [
-        ("t0_ns", 1, F.TYPE_INT64, False),
-        ("rate_hz", 2, F.TYPE_DOUBLE, False),
-        ("unit", 3, F.TYPE_STRING, False),
-        ("samples_f64", 4, F.TYPE_DOUBLE, True),
-        ("samples_f32", 5, F.TYPE_FLOAT, True),
-        ("samples_i32", 6, F.TYPE_SFIXED32, True),
-    ],
-    "BladePassages": [
-        ("t_ns", 1, F.TYPE_SFIXED64, True),
-        ("blade", 2, F.TYPE_INT32, True),
-        ("revolution", 3, F.TYPE_INT64, True),
-        ("code_blade", 4, F.TYPE_DOUBLE, True),
-        ("code_gap", 5, F.TYPE_DOUBLE, True),
-        ("delta_code", 6, F.TYPE_DOUBLE, True),
-        ("clearance_mm", 7, F.TYPE_DOUBLE, True),
-        ("flags", 8, F.TYPE_UINT32, True),
-    ],
-}
-
-
-def _file_proto() -> descriptor_pb2.FileDescriptorProto:
-    fp = descriptor_pb2.FileDescriptorProto(name="rotorscope/bench.proto", package="rotorscope",
-                                            syntax="proto3")
-    for msg, fields in _MESSAGES.items():
-        m = fp.message_type.add(name=msg)
-        for name, number, typ, repeated in fields:
-            m.field.add(name=name, number=number, type=typ, json_name=_camel(name),
-                        label=F.LABEL_REPEATED if repeated else F.LABEL_OPTIONAL)
-    return fp
-
-
-def _camel(name: str) -> str:
-    head, *rest = name.split("_")
-    return head + "".join(p.capitalize() for p in rest)
-
-
-_FILE = _file_proto()
-FILE_DESCRIPTOR_SET: bytes = descriptor_pb2.FileDescriptorSet(file=[_FILE]).SerializeToString()
-
-_pool = descriptor_pool.DescriptorPool()
-_pool.Add(_FILE)
-SampleChunkMsg = message_factory.GetMessageClass(_pool.FindMessageTypeByName(SAMPLE_CHUNK))
-BladePassagesMsg = message_factory.GetMessageClass(_pool.FindMessageTypeByName(BLADE_PASSAGES))
+FILE_DESCRIPTOR_SET: bytes = bytes.fromhex(
+    "0ace030a16726f746f7273636f70652f62656e63682e70726f746f120a726f746f7273636f706522b2010a0b53616d70"
+    "6c654368756e6b12130a0574305f6e73180120012803520474304e7312170a07726174655f687a180220012801520672"
+    "617465487a12120a04756e69741803200128095204756e6974121f0a0b73616d706c65735f663634180420032801520a"
+    "73616d706c6573463634121f0a0b73616d706c65735f663332180520032802520a73616d706c6573463332121f0a0b73"
+    "616d706c65735f69333218062003280f520a73616d706c657349333222ea010a0d426c61646550617373616765731211"
+    "0a04745f6e731801200328105203744e7312140a05626c6164651802200328055205626c616465121e0a0a7265766f6c"
+    "7574696f6e180320032803520a7265766f6c7574696f6e121d0a0a636f64655f626c6164651804200328015209636f64"
+    "65426c61646512190a08636f64655f6761701805200328015207636f6465476170121d0a0a64656c74615f636f646518"
+    "0620032801520964656c7461436f646512210a0c636c656172616e63655f6d6d180720032801520b636c656172616e63"
+    "654d6d12140a05666c61677318082003280d5205666c616773620670726f746f33"
+)
 
 # BladePassages column name -> numpy dtype, in field order
 PASSAGE_FIELDS = {"t_ns": "<i8", "blade": "<i4", "revolution": "<i8", "code_blade": "<f8",
                   "code_gap": "<f8", "delta_code": "<f8", "clearance_mm": "<f8", "flags": "<u4"}
+
+
+def __getattr__(name: str):
+    """``SampleChunkMsg`` and ``BladePassagesMsg``, from :mod:`pipeline.proto.runtime`."""
+    if name in ("SampleChunkMsg", "BladePassagesMsg"):
+        from . import runtime
+        return getattr(runtime, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
