@@ -300,7 +300,7 @@ class McapSink:
         upto = None if everything else self._watermark()
         origin = self._origin_ns or 0
         while self._held:
-            end = origin + ((self._held[0][0] - origin) // NS_PER_S + 1) * NS_PER_S
+            end = _second_end_ns(self._held[0][0], origin)
             if upto is not None and end > upto:
                 return
             while self._held and self._held[0][0] < end:
@@ -327,7 +327,7 @@ class McapSink:
             while i < n:
                 if not b.count:
                     b.t0_ns = int(t[i])
-                    b.limit_ns = ev.origin_ns + ((b.t0_ns - ev.origin_ns) // NS_PER_S + 1) * NS_PER_S
+                    b.limit_ns = _second_end_ns(b.t0_ns, ev.origin_ns)
                 j = min(int(np.searchsorted(t, b.limit_ns)), i + self.max_samples - b.count)
                 b.parts.append({k: v[i:j] for k, v in cols.items()})
                 b.count += j - i
@@ -372,6 +372,11 @@ class McapSink:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _second_end_ns(t_ns: int, origin_ns: int) -> int:
+    """The first recording time after ``t_ns`` that starts a whole second from ``origin_ns``."""
+    return origin_ns + ((t_ns - origin_ns) // NS_PER_S + 1) * NS_PER_S
 
 
 def _second_end(index: int, rate_hz: float) -> int:
