@@ -13,12 +13,11 @@ handed in: within a processing chunk the topics are handed in one after another)
 bytes do not depend on how the data were chunked: passages too go into messages of whole
 seconds, messages of equal log time are ordered by topic, a channel's id and record come with
 its first message, and each MCAP chunk holds whole seconds of log time (split at
-``CHUNK_BYTES``), written once no topic can still give a message in them. Problems
-found in the recording go to ``/diagnostics`` as JSON messages (:mod:`pipeline.diagnostics`).
-The rig and the command line
-travel in the file: the rig as the ``rig.toml`` attachment (its times are 0, so that the same
-data make the same file), the command as metadata. The file is locked while it is written
-(:func:`pipeline.paths.open_output`).
+``CHUNK_BYTES``), written once no topic can still give a message in them. Problems found in the
+recording go to ``/diagnostics`` as JSON messages (:mod:`pipeline.diagnostics`). The rig and the
+command line travel in the file: the rig as the ``rig.toml`` attachment (its times are 0, so that
+the same data make the same file), the command as metadata. The file is locked while it is
+written (:func:`pipeline.paths.open_output`).
 """
 
 from __future__ import annotations
